@@ -1,0 +1,1 @@
+"""Heuristic pseudo-labelers for the LMTraj auxiliary questions (vectorised, per-profile thresholds)."""

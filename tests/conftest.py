@@ -1,0 +1,54 @@
+"""Shared fixtures: the real data root, a CLI runner, and stores built once per test session."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from trajprep.paths import resolve_data_root
+
+
+@pytest.fixture(scope="session")
+def data_root() -> Path:
+    """The real datasets (``$TRAJPREP_DATA`` or ``../shared/datasets``)."""
+    return resolve_data_root(None, cwd=Path(__file__).resolve().parent.parent)
+
+
+@pytest.fixture(scope="session")
+def shared_root(data_root: Path) -> Path:
+    """``shared/`` (golden files and spec live beside ``datasets/``)."""
+    return data_root.parent
+
+
+def run_cli(*args: str, check: bool = True, env: dict[str, str] | None = None, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run the real ``trajprep`` command line in a subprocess (as a user would)."""
+    full_env = dict(os.environ)
+    if env:
+        full_env.update(env)
+    proc = subprocess.run(
+        [sys.executable, "-m", "trajprep", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=full_env,
+        cwd=cwd,
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"trajprep {' '.join(map(str, args))} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="session")
+def cli():
+    return run_cli
+
+
+@pytest.fixture(scope="session")
+def eth_ucy_store(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> Path:
+    """A store holding the ETH/UCY benchmark, built through the CLI once per session."""
+    out = tmp_path_factory.mktemp("store") / "eth-ucy"
+    run_cli("ingest", "--data", data_root, "--out", out, "eth-ucy")
+    return out

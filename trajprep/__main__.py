@@ -1,0 +1,3 @@
+from trajprep.cli import main
+
+main()

@@ -1,0 +1,46 @@
+"""The ``trajprep`` command: a thin shell over the library (one module per command in ``commands/``)."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+
+from trajprep import __version__
+from trajprep.errors import TrajprepError
+
+# module in trajprep.commands -> name of the click command (or group) object it defines
+COMMANDS: dict[str, str] = {
+    "ingest": "ingest",
+}
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="trajprep")
+def cli() -> None:
+    """Turn pedestrian-trajectory datasets into the LMTraj question-answering corpus.
+
+    Pipeline: ingest -> caption -> label -> export -> tokenizer train (-> eval, plot, stats).
+    """
+
+
+for _module, _attr in COMMANDS.items():
+    cli.add_command(getattr(importlib.import_module(f"trajprep.commands.{_module}"), _attr))
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: trajprep's own errors print as one line (no traceback) and exit with status 2."""
+    try:
+        cli.main(args=argv, prog_name="trajprep", standalone_mode=False)
+    except TrajprepError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except click.exceptions.Abort:
+        click.echo("aborted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)

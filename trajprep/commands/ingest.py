@@ -1,0 +1,31 @@
+"""``trajprep ingest``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from trajprep.commands.common import data_option
+from trajprep.ingest import ingest as run_ingest
+from trajprep.paths import resolve_data_root
+from trajprep.readers import DATASETS, IngestOptions
+
+
+@click.command("ingest")
+@data_option
+@click.option("--out", "out", type=click.Path(file_okay=False), default="store", show_default=True, help="Track store to write.")
+@click.option("--overwrite", is_flag=True, help="Rebuild even if inputs are unchanged (and drop datasets not named).")
+@click.option("--gcs-max-frame", type=int, default=IngestOptions.gcs_max_frame, show_default=True, help="GCS: keep frames <= this (the labelled range); -1 keeps all.")
+@click.argument("datasets", nargs=-1, type=click.Choice(DATASETS))
+def ingest(data: str | None, out: str, overwrite: bool, gcs_max_frame: int, datasets: tuple[str, ...]) -> None:
+    """Read DATASETS (default: all of them) into one parquet track store."""
+    root = resolve_data_root(data)
+    options = IngestOptions(gcs_max_frame=None if gcs_max_frame < 0 else gcs_max_frame)
+    result = run_ingest(root, Path(out), datasets or DATASETS, options, overwrite=overwrite)
+    for name in result.unchanged:
+        click.echo(f"{name}: inputs unchanged, nothing to do (use --overwrite to rebuild)")
+    for name in result.ingested:
+        meta = result.manifest["datasets"][name]
+        click.echo(f"{name}: {meta['scenes']} scene files, {meta['agents']} agents, {meta['rows']} rows")
+    click.echo(f"store: {result.store}")

@@ -1,0 +1,57 @@
+"""Raw files -> track store."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from trajprep import __version__
+from trajprep.readers import DATASETS, IngestOptions, get_reader
+from trajprep.store import MANIFEST, input_record, read_manifest, write_store
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    store: Path
+    ingested: tuple[str, ...]   # datasets (re)built by this run
+    unchanged: tuple[str, ...]  # datasets whose inputs, options and version matched the manifest
+    manifest: dict
+
+
+def ingest(
+    data_root: Path,
+    out: Path,
+    datasets: tuple[str, ...] | list[str] = DATASETS,
+    options: IngestOptions = IngestOptions(),
+    *,
+    overwrite: bool = False,
+) -> IngestResult:
+    """Read ``datasets`` from ``data_root`` into the store at ``out`` (all or nothing).
+
+    A dataset whose input files (by sha256), options and trajprep version match the manifest is left
+    as it is unless ``overwrite``; ``overwrite`` also drops datasets not named.
+    """
+    out = Path(out)
+    datasets = tuple(dict.fromkeys(datasets))
+    readers = {name: get_reader(name) for name in datasets}
+    previous = None if overwrite or not (out / MANIFEST).is_file() else read_manifest(out)
+    hashes: dict[str, list[dict[str, str]]] = {}
+    todo: list[str] = []
+    unchanged: list[str] = []
+    for name, reader in readers.items():
+        hashes[name] = [input_record(p, data_root) for p in reader.inputs(data_root, options)]
+        old = previous["datasets"].get(name) if previous else None
+        same = (
+            old is not None
+            and previous.get("trajprep_version") == __version__
+            and old.get("inputs") == hashes[name]
+            and old.get("options") == options.to_dict()
+        )
+        (unchanged if same else todo).append(name)
+    if not todo:
+        return IngestResult(out, (), tuple(unchanged), previous)
+    produced = {name: readers[name].read(data_root, options) for name in todo}
+    manifest = write_store(
+        out, produced, data_root=data_root, options=options.to_dict(), input_hashes=hashes, fresh=overwrite
+    )
+    return IngestResult(out, tuple(todo), tuple(unchanged), manifest)

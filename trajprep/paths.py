@@ -1,0 +1,112 @@
+"""Where the datasets live, and atomic file writes."""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from trajprep.errors import DataRootError
+
+DATA_ENV = "TRAJPREP_DATA"
+
+EXPECTED_LAYOUT = """\
+expected layout under the data root:
+  eth-ucy/{all_data,train,val}/<scene>[_train|_val].txt   benchmark text (frame ped x y, metres)
+  eth-ucy/homography/<scene>_H.txt, eth-ucy/image/<group>_reference.png, <group>_caption*.txt
+  eth-official/ewap_dataset/seq_{eth,hotel}/{obsmat.txt,H.txt,groups.txt,destinations.txt,map.png}
+  ucy-official/*.vsp
+  sdd/annotations/<scene>/<video>/annotations.txt, sdd/reference/<scene>/<video>/reference.jpg,
+  sdd/H_SDD.txt, sdd/estimated_scales.yaml, sdd/trajnet-ynet-pixel/{train,test}/*.txt
+  gcs/Annotation/NNNNNN.txt, gcs/reference.jpg, gcs/H.json
+(see docs/data-layout.md)"""
+
+
+def resolve_data_root(explicit: str | os.PathLike[str] | None = None, *, cwd: Path | None = None) -> Path:
+    """The data root: ``explicit`` (``--data``), else ``$TRAJPREP_DATA``, else ``../shared/datasets``.
+
+    ``../shared/datasets`` is looked up relative to the working directory and to the source checkout,
+    so the tests and the README's commands work from a fresh clone next to ``shared/``.
+    """
+    if explicit is not None:
+        root = Path(explicit)
+        if not root.is_dir():
+            raise DataRootError(f"--data {root}: not a directory.\n{EXPECTED_LAYOUT}")
+        return root.resolve()
+    env = os.environ.get(DATA_ENV)
+    if env:
+        root = Path(env)
+        if not root.is_dir():
+            raise DataRootError(f"${DATA_ENV}={env}: not a directory.\n{EXPECTED_LAYOUT}")
+        return root.resolve()
+    here = cwd or Path.cwd()
+    checkout = Path(__file__).resolve().parent.parent
+    for base in (here, checkout):
+        candidate = base.parent / "shared" / "datasets"
+        if candidate.is_dir():
+            return candidate.resolve()
+    raise DataRootError(
+        "no dataset root found: pass --data DIR, set $TRAJPREP_DATA, or place the data in "
+        f"../shared/datasets next to the checkout.\n{EXPECTED_LAYOUT}"
+    )
+
+
+def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        while block := handle.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+@contextlib.contextmanager
+def atomic_path(target: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``target``; rename it onto ``target`` only if the block succeeds.
+
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> with atomic_path(d / "a.txt") as tmp:
+    ...     _ = tmp.write_text("hi")
+    >>> (d / "a.txt").read_text()
+    'hi'
+    """
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+@contextlib.contextmanager
+def atomic_dir(target: Path) -> Iterator[Path]:
+    """Yield a fresh temporary directory beside ``target``; on success it replaces ``target`` whole."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+    try:
+        yield tmp
+        if target.exists():
+            old = target.with_name(f".{target.name}.old-{os.getpid()}")
+            os.replace(target, old)
+            os.replace(tmp, target)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+
+
+def write_text_atomic(target: Path, text: str) -> None:
+    with atomic_path(target) as tmp:
+        tmp.write_text(text, encoding="utf-8")

@@ -1,0 +1,134 @@
+"""ETH/UCY benchmark text format (Social-GAN release): ``frame ped x y`` in metres, 2.5 Hz.
+
+Files: ``eth-ucy/all_data/<scene>.txt`` (subset ``all``), ``eth-ucy/train/<scene>_train.txt`` and
+``eth-ucy/val/<scene>_val.txt``. Homography ``eth-ucy/homography/<scene>_H.txt`` maps image pixels to
+metres; the image group's ``eth-ucy/image/<group>_reference.png`` is the scene image.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from trajprep.errors import DataRootError
+from trajprep.geometry import world_to_image
+from trajprep.readers.base import (
+    IngestOptions,
+    SourceTables,
+    image_size,
+    load_homography_txt,
+    scene_row,
+    scenes_frame,
+)
+from trajprep.readers.text import check_track_order, parse_numeric_table
+
+NAME = "eth-ucy"
+
+# The benchmark's convention (LMTraj, Social-GAN): scenes filmed from the same camera share one image.
+IMAGE_GROUPS: dict[str, str] = {
+    "biwi_eth": "seq_eth",
+    "biwi_hotel": "seq_hotel",
+    "students001": "students003",
+    "students003": "students003",
+    "uni_examples": "students003",
+    "crowds_zara01": "crowds_zara01",
+    "crowds_zara02": "crowds_zara02",
+    "crowds_zara03": "crowds_zara02",
+}
+
+SUBSET_DIRS = (("all_data", "all", ""), ("train", "train", "_train"), ("val", "val", "_val"))
+
+# Frame ids in the benchmark files step by 10 at a nominal 25 fps (biwi_eth was re-indexed from its
+# native step of 6 at 15 fps), so frame / 25 is the time in seconds on the 2.5 Hz grid.
+BENCHMARK_FPS = 25.0
+BENCHMARK_STEP = 10
+
+
+def read_benchmark_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Parse one ``frame ped x y`` file: (frames int64, agent ids int64, xy float64 (N, 2), lines)."""
+    values, lines = parse_numeric_table(path, 4, integral_cols=(0, 1))
+    frames = values[:, 0].astype(np.int64)
+    agents = values[:, 1].astype(np.int64)
+    check_track_order(path, frames, agents, lines)
+    return frames, agents, values[:, 2:4], lines
+
+
+def scene_name(stem: str, suffix: str) -> str:
+    return stem[: -len(suffix)] if suffix and stem.endswith(suffix) else stem
+
+
+def benchmark_files(data_root: Path) -> list[tuple[Path, str, str]]:
+    """(path, scene, subset) of every benchmark file, in folder then sorted file-name order."""
+    base = data_root / "eth-ucy"
+    if not base.is_dir():
+        raise DataRootError(f"{base}: missing (the ETH/UCY benchmark folder)")
+    found = []
+    for folder, subset, suffix in SUBSET_DIRS:
+        for path in sorted((base / folder).glob("*.txt")):
+            found.append((path, scene_name(path.stem, suffix), subset))
+    if not found:
+        raise DataRootError(f"{base}: no benchmark files in all_data/, train/ or val/")
+    return found
+
+
+def inputs(data_root: Path, options: IngestOptions) -> list[Path]:
+    base = data_root / "eth-ucy"
+    files = set()
+    for path, scene, _ in benchmark_files(data_root):
+        files |= {path, base / "homography" / f"{scene}_H.txt"}
+        if scene in IMAGE_GROUPS:
+            files.add(base / "image" / f"{IMAGE_GROUPS[scene]}_reference.png")
+    return sorted(files)
+
+
+def read(data_root: Path, options: IngestOptions) -> SourceTables:
+    base = data_root / "eth-ucy"
+    tracks: list[pl.DataFrame] = []
+    scenes: list[dict[str, object]] = []
+    for path, scene, subset in benchmark_files(data_root):
+        group = IMAGE_GROUPS.get(scene)
+        h_path = base / "homography" / f"{scene}_H.txt"
+        homography = load_homography_txt(h_path)
+        image_path = base / "image" / f"{group}_reference.png" if group else None
+        wh = image_size(image_path) if image_path is not None else None
+        frames, agents, xy, lines = read_benchmark_file(path)
+        pixels = world_to_image(homography, xy) if xy.size else np.zeros((0, 2))
+        tracks.append(
+            pl.DataFrame(
+                {
+                    "dataset": NAME,
+                    "scene": scene,
+                    "subset": subset,
+                    "frame": frames,
+                    "time_s": frames / BENCHMARK_FPS,
+                    "agent_id": agents,
+                    "agent_class": "pedestrian",
+                    "x": xy[:, 0],
+                    "y": xy[:, 1],
+                    "px": pixels[:, 0],
+                    "py": pixels[:, 1],
+                    "generated": False,
+                    "source_line": lines,
+                }
+            )
+        )
+        scenes.append(
+            scene_row(
+                dataset=NAME,
+                scene=scene,
+                subset=subset,
+                source_file=str(path.relative_to(data_root)),
+                native_fps=BENCHMARK_FPS,
+                frame_step=BENCHMARK_STEP,
+                units="m",
+                homography=homography,
+                image_path=None if image_path is None else str(image_path.relative_to(data_root)),
+                image_group=group,
+                image_wh=wh,
+                rows=len(frames),
+                agents=len(np.unique(agents)),
+            )
+        )
+    return SourceTables(pl.concat(tracks, how="vertical_relaxed"), scenes_frame(scenes))
