@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# The main job, end to end on the ETH/UCY benchmark, fold eth:
+#   ingest -> caption (the paper's captions, from the cache) -> label -> export -> tokenizer.
+# Outputs: out/store (track store, captions, labels), out/corpus (QA JSONL + manifest + card),
+#          out/tokenizer (Hugging Face tokenizer dir + sentencepiece model + report).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+VENV=${TRAJPREP_VENV:-.venv}
+T="$VENV/bin/trajprep"
+OUT=${TRAJPREP_OUT:-out}
+FOLD=${TRAJPREP_FOLD:-eth}
+"$T" ingest --out "$OUT/store" eth-ucy
+"$T" caption --store "$OUT/store" --datasets eth-ucy
+"$T" label --store "$OUT/store" --split leave-one-out --folds "$FOLD"
+"$T" export --store "$OUT/store" --out "$OUT/corpus" --split leave-one-out --folds "$FOLD" \
+  --phases train,val,test --variants meter-multimodal,meter --jobs 2
+"$T" tokenizer train --corpus "$OUT/corpus" --fold "$FOLD" --model bpe --vocab-size 1224 --out "$OUT/tokenizer"
+echo "done: $OUT/corpus, $OUT/tokenizer"
