@@ -13,6 +13,7 @@ from trajprep.errors import TrajprepError
 # module in trajprep.commands -> name of the click command (or group) object it defines
 COMMANDS: dict[str, str] = {
     "ingest": "ingest",
+    "label": "label",
 }
 
 

@@ -25,6 +25,9 @@ MANIFEST = "manifest.json"
 SCENES = "scenes.parquet"
 TRACKS_DIR = "tracks"
 FORMAT_VERSION = 1
+# Derived files that stay valid when tracks are re-ingested: captions are keyed by image content.
+# Everything else derived from the tracks (labels/) is dropped with the old store, as it may be stale.
+KEPT_ON_REINGEST = ("captions.parquet",)
 
 
 def dataset_file(dataset: str) -> str:
@@ -73,6 +76,9 @@ def write_store(
                 "options": options,
             }
             kept_scenes.append(tables.scenes)
+        for name in KEPT_ON_REINGEST:
+            if (out / name).is_file():
+                os.link(out / name, tmp / name)
         scenes = pl.concat([conform(s, SCENE_SCHEMA) for s in kept_scenes]).sort(["dataset", "scene", "subset"])
         scenes.write_parquet(tmp / SCENES, compression="zstd")
         manifest = {

@@ -1,0 +1,114 @@
+"""Label a split's phases, write windows + labels as parquet next to the store, summarise them.
+
+``STORE/labels/<split>/<profile>/<fold>-<phase>.parquet``: one row per target-window.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from labels.core import DIRECTIONS, Labels, compute_labels
+from labels.thresholds import LabelThresholds, get_profile
+from trajprep.paths import atomic_path
+from trajprep.store import TrackStore
+from trajprep.windows import PromptSets, Windows, phase_windows, prompt_sets
+
+LABELS_DIR = "labels"
+TRAIN_SHUFFLE_SEED = 0  # the paper seeds numpy once per output file; train prompt sets are shuffled
+
+# label -> names of its values, in code order (neighbour labels: 0 vs any of 1..4)
+VALUE_NAMES: dict[str, tuple[str, ...]] = {
+    "direction": DIRECTIONS,
+    "group": ("alone", "with"),
+    "collision": ("none", "risk"),
+    "mimicry": ("alone", "with"),
+}
+
+
+def label_path(store_root: Path, split: str, profile: str, fold: str, phase: str) -> Path:
+    return Path(store_root) / LABELS_DIR / split / profile / f"{fold}-{phase}.parquet"
+
+
+def phase_prompts(windows: Windows, phase: str) -> PromptSets:
+    """Prompt sets as the exporter builds them: the seeded neighbour shuffle in the train phase only."""
+    return prompt_sets(windows, shuffle_seed=TRAIN_SHUFFLE_SEED if phase == "train" else None)
+
+
+def label_phase(
+    store: TrackStore, split: str, fold: str, phase: str, profile: str | LabelThresholds
+) -> tuple[Windows, PromptSets, Labels]:
+    windows = phase_windows(store, split, fold, phase)
+    prompts = phase_prompts(windows, phase)
+    return windows, prompts, compute_labels(windows, prompts, profile)
+
+
+def label_table(windows: Windows, prompts: PromptSets, labels: Labels) -> pl.DataFrame:
+    """One row per target-window: where it is, its trajectory, its prompt set (agent ids) and labels."""
+    P = windows.num_peds
+    T = windows.traj.shape[1]
+    win = windows.window_index
+    members = np.where(prompts.members >= 0, windows.agent_id[prompts.members.clip(min=0)], -1)
+    return pl.DataFrame(
+        [
+            pl.Series("scene", windows.scene[win].astype(str), dtype=pl.String),
+            pl.Series("frame", windows.frame[win], dtype=pl.Int64),
+            pl.Series("window", win, dtype=pl.Int64),
+            pl.Series("ped_index", windows.ped_index, dtype=pl.Int64),
+            pl.Series("n_ped", windows.n_ped[win], dtype=pl.Int64),
+            pl.Series("agent_id", windows.agent_id, dtype=pl.Int64),
+            pl.Series("non_linear", windows.non_linear, dtype=pl.Boolean),
+            pl.Series("members", members, dtype=pl.Array(pl.Int64, members.shape[1])),
+            pl.Series("prompt_size", prompts.size, dtype=pl.Int64),
+            pl.Series("traj", windows.traj.reshape(P, T, 2), dtype=pl.Array(pl.Float32, (T, 2))),
+            pl.Series("destination_x", labels.destination[:, 0], dtype=pl.Float32),
+            pl.Series("destination_y", labels.destination[:, 1], dtype=pl.Float32),
+            pl.Series("direction", labels.direction, dtype=pl.Int8),
+            pl.Series("group", labels.group, dtype=pl.Int8),
+            pl.Series("collision", labels.collision, dtype=pl.Int8),
+            pl.Series("mimicry", labels.mimicry, dtype=pl.Int8),
+        ]
+    ).with_columns(
+        # prompt members as a list of agent ids, target first (the padding dropped)
+        pl.col("members").arr.to_list().list.head(pl.col("prompt_size"))
+    ).drop("prompt_size")
+
+
+def write_label_table(table: pl.DataFrame, path: Path) -> None:
+    """Write atomically: a reader sees the old file or the whole new one."""
+    with atomic_path(path) as tmp:
+        table.write_parquet(tmp, compression="zstd")
+
+
+def label_distribution(labels: Labels) -> dict[str, dict[str, float]]:
+    """Percentage of targets per label value (neighbour labels: none vs any neighbour)."""
+    n = max(labels.num_targets, 1)
+    out: dict[str, dict[str, float]] = {}
+    for name, values in VALUE_NAMES.items():
+        codes = getattr(labels, name).astype(np.int64)
+        if name != "direction":
+            codes = (codes > 0).astype(np.int64)
+        counts = np.bincount(codes, minlength=len(values))
+        out[name] = {v: 100.0 * c / n for v, c in zip(values, counts)}
+    return out
+
+
+def format_distribution(dist: dict[str, dict[str, float]]) -> list[str]:
+    return [f"  {name:<10}" + "  ".join(f"{v} {p:.1f}" for v, p in values.items()) for name, values in dist.items()]
+
+
+def run_label(
+    store: TrackStore, split: str, folds: list[str], phases: list[str], profile: str | LabelThresholds
+) -> list[tuple[str, str, Path, Labels]]:
+    """Label every (fold, phase) and write its table; returns (fold, phase, path, labels) in order."""
+    th = get_profile(profile)
+    done = []
+    for fold in folds:
+        for phase in phases:
+            windows, prompts, labels = label_phase(store, split, fold, phase, th)
+            path = label_path(store.root, split, th.name, fold, phase)
+            write_label_table(label_table(windows, prompts, labels), path)
+            done.append((fold, phase, path, labels))
+    return done
