@@ -1,1 +1,36 @@
-"""Scene captions (BLIP-2 and the paper's published captions), cached by image content."""
+"""Scene captions (BLIP-2 and the paper's published captions), cached by image content.
+
+What the exporter calls (``store`` is a store directory or an open :class:`trajprep.store.TrackStore`)::
+
+    load_captions(store, datasets: Iterable[str] | None = None, *, source: str | None = None)
+        -> dict[tuple[str, str, str], str]          # (dataset, scene, subset) -> caption, every scene
+    caption_for(store, dataset: str, scene: str, subset: str, *, source: str | None = None) -> str
+    caption_table(store, datasets=None, *, source=None) -> polars.DataFrame
+        # dataset, scene, subset, caption, origin ("captions.parquet" or the caption file read)
+
+Each reads ``STORE/captions.parquet`` (written by ``trajprep caption``) for the datasets it has rows
+for, and falls back to the caption files beside the scene images (``eth-ucy/image/<group>_caption.txt``;
+``<prefix>caption_<source>.txt`` for ``source`` chatgpt4/minigpt2/minigpt4) for the others. A scene
+without a caption raises :class:`captions.errors.MissingCaptionError` — never an empty string. Texts are
+returned exactly as stored (the published BLIP-2 files byte for byte).
+
+Writing captions: :func:`captions.pipeline.caption_store` (``trajprep caption``); the model:
+:class:`captions.model.Captioner`; the cache: :mod:`captions.cache`. See ``docs/captions.md``.
+
+>>> from captions import load_captions                              # doctest: +SKIP
+>>> load_captions("store")[("eth-ucy", "biwi_eth", "all")]           # doctest: +SKIP
+'a view of people walking on the snow covered ground.'
+"""
+
+from captions.errors import CaptionError, CaptionModelError, MissingCaptionError, ModelNotFoundError
+from captions.store import caption_for, caption_table, load_captions
+
+__all__ = [
+    "CaptionError",
+    "CaptionModelError",
+    "MissingCaptionError",
+    "ModelNotFoundError",
+    "caption_for",
+    "caption_table",
+    "load_captions",
+]

@@ -14,6 +14,7 @@ from trajprep.errors import TrajprepError
 COMMANDS: dict[str, str] = {
     "ingest": "ingest",
     "label": "label",
+    "caption": "caption",
 }
 
 

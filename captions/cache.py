@@ -1,0 +1,165 @@
+"""The content-addressed caption cache: one parquet file shared by every store on the machine.
+
+Location: ``--cache FILE``, else ``$TRAJPREP_CACHE/captions.parquet`` (``TRAJPREP_CACHE`` names trajprep's
+cache *directory*), else ``$XDG_CACHE_HOME/trajprep/captions.parquet``, else
+``~/.cache/trajprep/captions.parquet``.
+
+One row per (key, source): ``source`` is ``paper`` (a published text, see :mod:`captions.published`) or
+``computed``. Writers merge under an exclusive ``flock`` on ``<file>.lock`` and replace the file
+atomically, so concurrent runs never lose each other's captions and a reader never sees half a file.
+
+>>> import tempfile, pathlib
+>>> cache = CaptionCache(pathlib.Path(tempfile.mkdtemp()) / "captions.parquet")
+>>> key = CaptionKey("0" * 64, "some/model")
+>>> cache.add([CacheEntry(key, "computed", "a street.")])
+1
+>>> CaptionCache(cache.path).lookup(key).caption
+'a street.'
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import fcntl
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import polars as pl
+
+from captions.errors import CaptionError
+from captions.keys import CaptionKey
+from trajprep.paths import atomic_path
+
+CACHE_ENV = "TRAJPREP_CACHE"
+CACHE_FILE = "captions.parquet"
+SOURCE_PAPER = "paper"
+SOURCE_COMPUTED = "computed"
+
+CACHE_SCHEMA: dict[str, pl.DataType] = {
+    "key": pl.Utf8,            # CaptionKey.digest
+    "image_sha256": pl.Utf8,
+    "model": pl.Utf8,          # hub id, absolute local path, or a published captioner's name
+    "revision": pl.Utf8,       # requested revision ("" = none given)
+    "prompt": pl.Utf8,         # "" = no prompt
+    "settings": pl.Utf8,       # GenerationSettings.to_json()
+    "source": pl.Utf8,         # paper | computed
+    "caption": pl.Utf8,
+    "model_commit": pl.Utf8,   # hub commit the weights came from, when known
+    "software": pl.Utf8,       # e.g. "transformers 5.2 torch 2.9 cuda float16" for computed captions
+    "image_path": pl.Utf8,     # an image this caption was made from (informational)
+    "created_at": pl.Datetime("us", "UTC"),
+}
+
+
+def default_cache_path() -> Path:
+    """Where the cache lives when ``--cache`` is not given (see the module docstring)."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser() / CACHE_FILE
+    if os.environ.get("XDG_CACHE_HOME"):
+        return Path(os.environ["XDG_CACHE_HOME"]).expanduser() / "trajprep" / CACHE_FILE
+    return Path.home() / ".cache" / "trajprep" / CACHE_FILE
+
+
+def now_utc() -> dt.datetime:
+    return dt.datetime.now(dt.timezone.utc)
+
+
+@dataclass(frozen=True)
+class CacheEntry:
+    """One cached caption."""
+
+    key: CaptionKey
+    source: str
+    caption: str
+    model_commit: str | None = None
+    software: str | None = None
+    image_path: str | None = None
+    created_at: dt.datetime = field(default_factory=now_utc)
+
+    def to_row(self) -> dict[str, object]:
+        return {
+            "key": self.key.digest,
+            "image_sha256": self.key.image_sha256,
+            "model": self.key.model,
+            "revision": self.key.revision,
+            "prompt": self.key.prompt,
+            "settings": self.key.settings,
+            "source": self.source,
+            "caption": self.caption,
+            "model_commit": self.model_commit,
+            "software": self.software,
+            "image_path": self.image_path,
+            "created_at": self.created_at,
+        }
+
+    @classmethod
+    def from_row(cls, row: dict) -> "CacheEntry":
+        key = CaptionKey(row["image_sha256"], row["model"], row["revision"], row["prompt"], row["settings"])
+        return cls(key, row["source"], row["caption"], row["model_commit"], row["software"], row["image_path"], row["created_at"])
+
+
+class CaptionCache:
+    """The cache file, read once; :meth:`add` merges with whatever other writers added meanwhile."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._entries = self._read()
+
+    def _read(self) -> dict[tuple[str, str], CacheEntry]:
+        if not self.path.is_file():
+            return {}
+        try:
+            table = pl.read_parquet(self.path)
+        except Exception as exc:  # polars raises several exception types for a damaged file
+            raise CaptionError(f"{self.path}: unreadable caption cache ({exc}); delete it to start over") from exc
+        missing = set(CACHE_SCHEMA) - set(table.columns)
+        if missing:
+            raise CaptionError(f"{self.path}: not a caption cache (missing columns {sorted(missing)})")
+        entries = {}
+        for row in table.iter_rows(named=True):
+            entry = CacheEntry.from_row(row)
+            if entry.key.digest != row["key"]:
+                raise CaptionError(f"{self.path}: row key {row['key']} does not match its fields; delete the cache")
+            entries[(row["key"], row["source"])] = entry
+        return entries
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def entries(self) -> list[CacheEntry]:
+        return list(self._entries.values())
+
+    def lookup(self, key: CaptionKey, sources: tuple[str, ...] = (SOURCE_PAPER, SOURCE_COMPUTED)) -> CacheEntry | None:
+        """The entry for ``key``, trying ``sources`` in order (published text before a computed one)."""
+        digest = key.digest
+        for source in sources:
+            if (digest, source) in self._entries:
+                return self._entries[(digest, source)]
+        return None
+
+    @contextlib.contextmanager
+    def _locked(self) -> Iterator[None]:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path.with_name(self.path.name + ".lock"), "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+
+    def add(self, entries: Iterable[CacheEntry]) -> int:
+        """Insert or replace ``entries`` (by key and source); write the file atomically; return how many."""
+        new = {(e.key.digest, e.source): e for e in entries}
+        if not new:
+            return 0
+        with self._locked():
+            merged = self._read()  # another process may have written since we read
+            merged.update(new)
+            table = pl.DataFrame([e.to_row() for e in merged.values()], schema=CACHE_SCHEMA, orient="row")
+            with atomic_path(self.path) as tmp:
+                table.sort("image_sha256", "model", "source").write_parquet(tmp, compression="zstd")
+            self._entries = merged
+        return len(new)
