@@ -52,3 +52,48 @@ def eth_ucy_store(tmp_path_factory: pytest.TempPathFactory, data_root: Path) -> 
     out = tmp_path_factory.mktemp("store") / "eth-ucy"
     run_cli("ingest", "--data", data_root, "--out", out, "eth-ucy")
     return out
+
+
+@pytest.fixture(scope="session")
+def store_of(tmp_path_factory: pytest.TempPathFactory, data_root: Path):
+    """``store_of("gcs")``: a store holding one dataset, ingested through the library once per session."""
+    from trajprep.ingest import ingest
+
+    built: dict[str, Path] = {}
+
+    def build(dataset: str) -> Path:
+        if dataset not in built:
+            out = tmp_path_factory.mktemp("store") / dataset
+            ingest(data_root, out, (dataset,))
+            built[dataset] = out
+        return built[dataset]
+
+    return build
+
+
+@pytest.fixture
+def mirror(tmp_path: Path, data_root: Path):
+    """``mirror("sdd/annotations", replace={"sdd/H_SDD.txt": text_or_None})``: a data root under
+    ``tmp_path`` made of symlinks to the named real files/folders, with some files replaced (None
+    removes one)."""
+
+    def make(*paths: str, replace: dict[str, str | bytes | None] | None = None) -> Path:
+        root = tmp_path / "data"
+        for rel in paths:
+            src = data_root / rel
+            for f in [src] if src.is_file() else sorted(p for p in src.rglob("*") if p.is_file()):
+                dst = root / f.relative_to(data_root)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                dst.symlink_to(f)
+        for rel, content in (replace or {}).items():
+            dst = root / rel
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            if dst.is_symlink() or dst.exists():
+                dst.unlink()
+            if isinstance(content, bytes):
+                dst.write_bytes(content)
+            elif content is not None:
+                dst.write_text(content)
+        return root
+
+    return make

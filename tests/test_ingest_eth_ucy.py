@@ -37,6 +37,12 @@ def test_frame_step_and_time(eth_ucy_store: Path) -> None:
     assert np.allclose(t["time_s"].to_numpy(), t["frame"].to_numpy() / 25.0)
 
 
+def test_biwi_eth_runs_on_its_15_fps_clock(eth_ucy_store: Path) -> None:
+    """biwi_eth keeps the 15 fps frame numbers of its video: a 10-frame step is 0.667 s."""
+    meta = TrackStore.open(eth_ucy_store).scene("eth-ucy", "biwi_eth", "all")
+    assert (meta.native_fps, meta.frame_step) == (15.0, 10)
+
+
 def test_coordinates_kept_as_written(eth_ucy_store: Path, data_root: Path) -> None:
     """Stored metres equal the file's values exactly (the exporter relies on the paper's rounding)."""
     t = TrackStore.open(eth_ucy_store).tracks("eth-ucy", "students001", "train").sort("source_line")

@@ -12,8 +12,11 @@ from trajprep.errors import TrajprepError
 
 # module in trajprep.commands -> name of the click command (or group) object it defines
 COMMANDS: dict[str, str] = {
+    "eval": "eval_group",
+    "stats": "stats",
     "ingest": "ingest",
     "label": "label",
+    "plot": "plot",
     "caption": "caption",
 }
 

@@ -11,6 +11,7 @@ Each module in :mod:`trajprep.readers` handles one source format and exposes the
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,3 +114,13 @@ def scene_row(
 
 def scenes_frame(rows: list[dict[str, object]]) -> pl.DataFrame:
     return pl.DataFrame(rows, schema=SCENE_SCHEMA)
+
+
+def existing_inputs(files: Iterable[Path], what: str = "input file") -> list[Path]:
+    """``files`` sorted, raising :class:`MissingInputError` for the first one that does not exist
+    (so ``ingest`` fails with a typed error before hashing)."""
+    ordered = sorted(set(files))
+    for path in ordered:
+        if not path.is_file():
+            raise MissingInputError(path, what)
+    return ordered

@@ -22,7 +22,7 @@ from trajprep.readers.base import (
     scene_row,
     scenes_frame,
 )
-from trajprep.readers.text import check_track_order, parse_numeric_table
+from trajprep.readers.text import read_track_table
 
 NAME = "eth-ucy"
 
@@ -40,19 +40,18 @@ IMAGE_GROUPS: dict[str, str] = {
 
 SUBSET_DIRS = (("all_data", "all", ""), ("train", "train", "_train"), ("val", "val", "_val"))
 
-# Frame ids in the benchmark files step by 10 at a nominal 25 fps (biwi_eth was re-indexed from its
-# native step of 6 at 15 fps), so frame / 25 is the time in seconds on the 2.5 Hz grid.
-BENCHMARK_FPS = 25.0
+# Frame ids in the benchmark files step by 10. The UCY videos and the ETH hotel video run at 25 fps,
+# so that is 2.5 Hz. biwi_eth keeps the frame numbers of its 15 fps video (annotated every 6 frames)
+# and was resampled every 10 of them: its benchmark steps are 0.667 s, not 0.4 s (see
+# docs/official-vs-benchmark.md). The benchmark and the paper use it as is; so does trajprep.
 BENCHMARK_STEP = 10
+VIDEO_FPS: dict[str, float] = {"biwi_eth": 15.0}
+DEFAULT_FPS = 25.0
 
 
 def read_benchmark_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Parse one ``frame ped x y`` file: (frames int64, agent ids int64, xy float64 (N, 2), lines)."""
-    values, lines = parse_numeric_table(path, 4, integral_cols=(0, 1))
-    frames = values[:, 0].astype(np.int64)
-    agents = values[:, 1].astype(np.int64)
-    check_track_order(path, frames, agents, lines)
-    return frames, agents, values[:, 2:4], lines
+    return read_track_table(path)
 
 
 def scene_name(stem: str, suffix: str) -> str:
@@ -94,6 +93,7 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
         image_path = base / "image" / f"{group}_reference.png" if group else None
         wh = image_size(image_path) if image_path is not None else None
         frames, agents, xy, lines = read_benchmark_file(path)
+        fps = VIDEO_FPS.get(scene, DEFAULT_FPS)
         pixels = world_to_image(homography, xy) if xy.size else np.zeros((0, 2))
         tracks.append(
             pl.DataFrame(
@@ -102,7 +102,7 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
                     "scene": scene,
                     "subset": subset,
                     "frame": frames,
-                    "time_s": frames / BENCHMARK_FPS,
+                    "time_s": frames / fps,
                     "agent_id": agents,
                     "agent_class": "pedestrian",
                     "x": xy[:, 0],
@@ -120,7 +120,7 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
                 scene=scene,
                 subset=subset,
                 source_file=str(path.relative_to(data_root)),
-                native_fps=BENCHMARK_FPS,
+                native_fps=fps,
                 frame_step=BENCHMARK_STEP,
                 units="m",
                 homography=homography,

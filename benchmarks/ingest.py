@@ -1,0 +1,56 @@
+"""Wall time and peak memory of ingesting every dataset into a fresh temporary store (removed after).
+
+    .venv/bin/python benchmarks/ingest.py [--data DIR] [--breakdown]
+
+Peak memory is the process's maximum resident set size (``resource.getrusage``), which includes the
+interpreter and imported libraries. ``--breakdown`` then times each reader's ``read`` on its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from trajprep.ingest import ingest
+from trajprep.paths import resolve_data_root
+from trajprep.readers import DATASETS, IngestOptions, get_reader
+
+
+def peak_rss_mib() -> float:
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 1024 / 1024 if sys.platform == "darwin" else peak / 1024  # bytes on macOS, KiB on Linux
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", default=None, help="dataset root (default: $TRAJPREP_DATA or ../shared/datasets)")
+    parser.add_argument("--breakdown", action="store_true", help="also time each reader alone")
+    args = parser.parse_args()
+    data_root = resolve_data_root(args.data)
+    tmp = Path(tempfile.mkdtemp(prefix="trajprep-bench-"))
+    try:
+        start = time.perf_counter()
+        result = ingest(data_root, tmp / "store", DATASETS, IngestOptions(), overwrite=True)
+        wall = time.perf_counter() - start
+        rss = peak_rss_mib()
+        rows = sum(m["rows"] for m in result.manifest["datasets"].values())
+        size = sum(p.stat().st_size for p in (tmp / "store").rglob("*") if p.is_file())
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"ingest {', '.join(DATASETS)}: {wall:.2f} s wall, peak RSS {rss:.0f} MiB, {rows} rows, store {size / 2**20:.1f} MiB")
+    for name, meta in result.manifest["datasets"].items():
+        print(f"  {name:12s} {meta['scenes']:3d} scene files {meta['agents']:6d} agents {meta['rows']:8d} rows")
+    if args.breakdown:
+        for name in DATASETS:
+            start = time.perf_counter()
+            get_reader(name).read(data_root, IngestOptions())
+            print(f"  read {name:12s} {time.perf_counter() - start:6.2f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+"""The vectorised per-track resampling against a per-track reference (numpy.interp)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from trajprep.readers.resample import grid_frames, group_bounds, inside_grid, interpolate, left_sample, nearest_grid
+
+tracks = st.lists(
+    st.lists(st.integers(0, 400), min_size=1, max_size=12, unique=True).map(sorted), min_size=1, max_size=8
+)
+
+
+@settings(max_examples=100, deadline=None)
+@given(tracks=tracks, step=st.sampled_from([5, 10, 12]), extrapolate=st.booleans())
+def test_interpolate_matches_per_track_interp(tracks: list[list[int]], step: int, extrapolate: bool) -> None:
+    group_of = np.repeat(np.arange(len(tracks)), [len(t) for t in tracks])
+    frames = np.concatenate([np.asarray(t, dtype=np.float64) for t in tracks])
+    values = np.column_stack([np.sin(frames) * 10, frames * 0.5 + group_of])
+    start, count = group_bounds(group_of)
+    first, last = (nearest_grid if extrapolate else inside_grid)(frames[start], frames[start + count - 1], step)
+    group, grid = grid_frames(first, last, step)
+    got = interpolate(start, count, frames, values, group, grid, extrapolate=extrapolate)
+    left = left_sample(start, count, frames, group, grid)
+    for g, t in enumerate(tracks):
+        f = np.asarray(t, dtype=np.float64)
+        q = grid[group == g]
+        assert np.all(q % step == 0)
+        if not extrapolate:
+            assert q.tolist() == [m for m in range(0, 401, step) if f[0] <= m <= f[-1]]
+        v = values[group_of == g]
+        for k in range(2):
+            ref = np.interp(q, f, v[:, k])
+            if extrapolate and f.size >= 2:
+                lo, hi = q < f[0], q > f[-1]
+                ref[lo] = v[0, k] + (q[lo] - f[0]) * (v[1, k] - v[0, k]) / (f[1] - f[0])
+                ref[hi] = v[-1, k] + (q[hi] - f[-1]) * (v[-1, k] - v[-2, k]) / (f[-1] - f[-2])
+            assert np.allclose(got[group == g, k], ref, atol=1e-9)
+        rows = left[group == g] - start[g]
+        inside = q >= f[0]
+        assert np.all(f[rows[inside]] <= q[inside]) and np.all((rows[inside] + 1 >= f.size) | (f[np.minimum(rows[inside] + 1, f.size - 1)] > q[inside]))
+
+
+def test_empty_grid_where_a_track_misses_every_multiple() -> None:
+    first, last = inside_grid(np.array([3.0, 0.0]), np.array([7.0, 20.0]), 10)
+    group, grid = grid_frames(first, last, 10)
+    assert group.tolist() == [1, 1, 1] and grid.tolist() == [0, 10, 20]

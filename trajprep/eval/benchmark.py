@@ -1,0 +1,153 @@
+"""The zero-shot baseline table of a split: every fold's test windows, every baseline, ADE/FDE.
+
+The paper's script (``zero-shot/algorithmic_model_benchmark.py``) loads each fold's test folder with
+its own copy of the Social-GAN loader: ``min_ped=1`` tested as ``num_peds_considered > min_ped``, i.e.
+windows with at least 2 complete pedestrians (``WindowOptions()``'s default), positions rounded to 4
+decimals. Its ADE/FDE are means over all target pedestrians of the fold.
+
+>>> table = BaselineTable("toy", "m", ("a",), ("stop",), {("stop", "a"): Metrics(1.0, 2.0, 3)})
+>>> print(table.format())
+method  a
+------  ---------
+Stop    1.00/2.00
+<BLANKLINE>
+ADE/FDE in m; targets: a 3
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import numpy as np
+
+from trajprep.errors import SplitError, StoreError
+from trajprep.eval.baselines import BASELINE_TITLES, BASELINES
+from trajprep.eval.metrics import Metrics, ade_fde
+from trajprep.splits import get_split, split_tracks
+from trajprep.store import TrackStore
+from trajprep.windows import WindowOptions, Windows, concat_windows, windows_from_tracks
+
+PAPER_METHODS: tuple[str, ...] = ("stop", "linear", "kalman")
+UNIT_NAMES = {"m": "m", "px": "px"}
+
+
+def benchmark_windows(
+    store: TrackStore, split: str, fold: str, phase: str, options: WindowOptions = WindowOptions()
+) -> tuple[Windows, str]:
+    """The windows of a split's fold and phase in the benchmark's own units, and those units.
+
+    Metres where the scenes' benchmark coordinates are metres (ETH/UCY, GCS), image pixels where they
+    are pixels (SDD TrajNet: ADE/FDE are reported in pixels there).
+    """
+    spec = get_split(split)
+    parts = spec.parts(store, fold, phase)
+    if not parts:
+        raise SplitError(f"split {split!r} fold {fold!r} phase {phase!r} has no scene files in {store.root}")
+    units = {store.scene(p.dataset, p.scene, p.subset).units for p in parts}
+    if len(units) != 1:
+        raise StoreError(f"split {split!r} fold {fold!r} mixes units {sorted(units)}")
+    unit = units.pop()
+    if unit not in UNIT_NAMES:
+        raise StoreError(f"split {split!r} fold {fold!r}: unknown units {unit!r} (expected m or px)")
+    pixels = unit == "px"
+    windows = concat_windows(
+        [windows_from_tracks(split_tracks(store, p), p.scene, options, pixels=pixels) for p in parts]
+    )
+    if windows.num_peds == 0:
+        raise SplitError(f"split {split!r} fold {fold!r} phase {phase!r}: no complete 20-step window")
+    return windows, unit
+
+
+@dataclass(frozen=True)
+class BaselineTable:
+    """ADE/FDE of each (method, fold); the average column is the mean of the folds' figures."""
+
+    split: str
+    units: str
+    folds: tuple[str, ...]
+    methods: tuple[str, ...]
+    metrics: dict[tuple[str, str], Metrics]
+    min_peds: int = WindowOptions.min_peds
+
+    def average(self, method: str) -> tuple[float, float]:
+        cells = [self.metrics[(method, f)] for f in self.folds]
+        return float(np.mean([c.ade for c in cells])), float(np.mean([c.fde for c in cells]))
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "split": self.split,
+            "units": self.units,
+            "min_peds": self.min_peds,
+            "folds": list(self.folds),
+            "targets": {f: self.metrics[(self.methods[0], f)].count for f in self.folds},
+            "methods": {
+                m: {
+                    **{f: {"ade": self.metrics[(m, f)].ade, "fde": self.metrics[(m, f)].fde} for f in self.folds},
+                    "average": dict(zip(("ade", "fde"), self.average(m))),
+                }
+                for m in self.methods
+            },
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2) + "\n"
+
+    def format(self, markdown: bool = False) -> str:
+        show_avg = len(self.folds) > 1  # one fold: its figures are the average
+        header = ["method", *self.folds] + (["AVG"] if show_avg else [])
+        rows = []
+        for m in self.methods:
+            cells = [f"{self.metrics[(m, f)].ade:.2f}/{self.metrics[(m, f)].fde:.2f}" for f in self.folds]
+            if show_avg:
+                a, b = self.average(m)
+                cells.append(f"{a:.2f}/{b:.2f}")
+            rows.append([BASELINE_TITLES.get(m, m), *cells])
+        note = f"ADE/FDE in {self.units}; targets: " + ", ".join(
+            f"{f} {self.metrics[(self.methods[0], f)].count}" for f in self.folds
+        )
+        return _table(header, rows, markdown) + "\n" + note
+
+    def cell(self, method: str, fold: str) -> tuple[float, float]:
+        m = self.metrics[(method, fold)]
+        return m.ade, m.fde
+
+
+def _table(header: list[str], rows: list[list[str]], markdown: bool) -> str:
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+        return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows]) + "\n"
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    lines = [fmt.format(*header), fmt.format(*("-" * w for w in widths))]
+    return "\n".join([ln.rstrip() for ln in lines] + [fmt.format(*r).rstrip() for r in rows]) + "\n"
+
+
+def baseline_table(
+    store: TrackStore,
+    split: str,
+    *,
+    folds: tuple[str, ...] | None = None,
+    methods: tuple[str, ...] = PAPER_METHODS,
+    phase: str = "test",
+    options: WindowOptions = WindowOptions(),
+) -> BaselineTable:
+    """Score ``methods`` on the ``phase`` windows of every fold of ``split`` (default: all folds)."""
+    spec = get_split(split)
+    folds = tuple(folds or spec.folds)
+    unknown = [m for m in methods if m not in BASELINES]
+    if unknown:
+        raise SplitError(f"unknown baseline(s) {', '.join(unknown)}; choose from {', '.join(BASELINES)}")
+    bad = [f for f in folds if f not in spec.folds]
+    if bad:
+        raise SplitError(f"split {split!r} has no fold(s) {', '.join(bad)}; folds: {', '.join(spec.folds)}")
+    metrics: dict[tuple[str, str], Metrics] = {}
+    units: set[str] = set()
+    for fold in folds:
+        windows, unit = benchmark_windows(store, split, fold, phase, options)
+        units.add(unit)
+        obs = windows.obs.astype(np.float64)
+        gt = windows.pred.astype(np.float64)
+        for method in methods:
+            metrics[(method, fold)] = ade_fde(BASELINES[method](obs, windows.pred_len), gt)
+    return BaselineTable(split, "/".join(sorted(units)), folds, tuple(methods), metrics, options.min_peds)

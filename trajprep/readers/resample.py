@@ -1,0 +1,141 @@
+"""Vectorised per-track resampling onto a frame grid (shared by the official-release readers).
+
+Tracks are given as flat arrays sorted by (track, frame) with strictly increasing frames inside a
+track; a track is the contiguous block ``start[g] : start[g] + count[g]`` and the blocks tile the
+arrays (as :func:`group_bounds` returns them). No Python loop runs over tracks or rows.
+
+>>> import numpy as np
+>>> start, count = group_bounds(np.array([1, 1, 2, 2]))
+>>> g, q = grid_frames(np.array([0, 20]), np.array([30, 40]), 10)
+>>> g.tolist(), q.tolist()
+([0, 0, 0, 0, 1, 1, 1], [0, 10, 20, 30, 20, 30, 40])
+>>> interpolate(start, count, np.array([0., 30., 20., 40.]), np.array([[0.], [3.], [2.], [4.]]), g, q)[:, 0].tolist()
+[0.0, 1.0, 2.0, 3.0, 2.0, 3.0, 4.0]
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def group_bounds(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first index, length) of each run of equal values in a sorted key array."""
+    keys = np.asarray(keys)
+    if keys.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    starts = np.flatnonzero(np.concatenate([[True], keys[1:] != keys[:-1]]))
+    counts = np.diff(np.concatenate([starts, [keys.size]]))
+    return starts.astype(np.int64), counts.astype(np.int64)
+
+
+def grid_frames(first: np.ndarray, last: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every ``first[g] + k*step <= last[g]`` for each group g: (group index, frame), group-major.
+
+    ``first`` and ``last`` are integer grid end points (already on the grid); empty where last < first.
+    """
+    first = np.asarray(first, dtype=np.int64)
+    last = np.asarray(last, dtype=np.int64)
+    counts = np.maximum((last - first) // step + 1, 0)
+    group = np.repeat(np.arange(first.size, dtype=np.int64), counts)
+    within = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(np.cumsum(counts) - counts, counts)
+    return group, first[group] + within * step
+
+
+def inside_grid(first_frame: np.ndarray, last_frame: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Grid end points of the multiples of ``step`` inside [first_frame, last_frame] (no extrapolation)."""
+    first_frame = np.asarray(first_frame, dtype=np.float64)
+    last_frame = np.asarray(last_frame, dtype=np.float64)
+    return (np.ceil(first_frame / step) * step).astype(np.int64), (np.floor(last_frame / step) * step).astype(np.int64)
+
+
+def nearest_grid(first_frame: np.ndarray, last_frame: np.ndarray, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """Grid end points rounded half up to the nearest multiple of ``step``.
+
+    This is how the ETH/UCY benchmark files were cut from the official annotations (a track's first
+    and last frame snap to the nearest 10-frame instant, so up to half a step is extrapolated).
+    """
+    first_frame = np.asarray(first_frame, dtype=np.float64)
+    last_frame = np.asarray(last_frame, dtype=np.float64)
+    return (np.floor(first_frame / step + 0.5) * step).astype(np.int64), (np.floor(last_frame / step + 0.5) * step).astype(np.int64)
+
+
+def interpolate(
+    start: np.ndarray,
+    count: np.ndarray,
+    frames: np.ndarray,
+    values: np.ndarray,
+    query_group: np.ndarray,
+    query_frames: np.ndarray,
+    *,
+    extrapolate: bool = False,
+) -> np.ndarray:
+    """Piecewise-linear value of each query (group, frame) from that group's samples.
+
+    ``values`` is (N, k). Outside a group's frame range the end segment is extended linearly when
+    ``extrapolate``, else held at the end sample. A one-sample group yields its sample.
+    Returns (M, k) float64.
+    """
+    return _interpolate(start, count, frames, values, query_group, query_frames, extrapolate)[0]
+
+
+def left_sample(
+    start: np.ndarray, count: np.ndarray, frames: np.ndarray, query_group: np.ndarray, query_frames: np.ndarray
+) -> np.ndarray:
+    """Row index of the last sample at or before each query frame (the group's first sample if none)."""
+    idx, _ = _segments(start, count, frames, query_group, query_frames)
+    frames = np.asarray(frames, dtype=np.float64)
+    q = np.asarray(query_frames, dtype=np.float64)
+    nxt = np.minimum(idx + 1, start[query_group] + count[query_group] - 1)
+    return np.where(frames[nxt] <= q, nxt, idx)
+
+
+def _segments(
+    start: np.ndarray, count: np.ndarray, frames: np.ndarray, query_group: np.ndarray, query_frames: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each query, the index i of its segment [i, i+1] (clamped into the group) and the group end."""
+    frames = np.asarray(frames, dtype=np.float64)
+    start = np.asarray(start, dtype=np.int64)
+    count = np.asarray(count, dtype=np.int64)
+    qg = np.asarray(query_group, dtype=np.int64)
+    q = np.asarray(query_frames, dtype=np.float64)
+    if frames.size == 0:
+        return np.zeros(q.size, dtype=np.int64), np.zeros(q.size, dtype=np.int64)
+    # One monotonic key over all groups: group g's frames live in [g*span, (g+1)*span).
+    if int(count.sum()) != frames.size:
+        raise ValueError("resample: groups must tile the sample arrays")
+    lo = frames.min()
+    span = frames.max() - lo + 1.0
+    gid = np.repeat(np.arange(start.size, dtype=np.float64), count)
+    keys = gid * span + (frames - lo)
+    qkey = qg * span + np.clip(q - lo, 0.0, span - 1.0)
+    idx = np.searchsorted(keys, qkey, side="right") - 1
+    first = start[qg]
+    last = first + count[qg] - 1
+    idx = np.clip(idx, first, np.maximum(last - 1, first))
+    return idx, last
+
+
+def _interpolate(
+    start: np.ndarray,
+    count: np.ndarray,
+    frames: np.ndarray,
+    values: np.ndarray,
+    query_group: np.ndarray,
+    query_frames: np.ndarray,
+    extrapolate: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    values = np.asarray(values, dtype=np.float64)
+    frames = np.asarray(frames, dtype=np.float64)
+    q = np.asarray(query_frames, dtype=np.float64)
+    if q.size == 0:
+        return np.zeros((0,) + values.shape[1:]), np.zeros(0, dtype=np.int64)
+    idx, last = _segments(start, count, frames, query_group, query_frames)
+    nxt = np.minimum(idx + 1, last)
+    f0, f1 = frames[idx], frames[nxt]
+    width = f1 - f0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(width > 0, (q - f0) / np.where(width > 0, width, 1.0), 0.0)
+    if not extrapolate:
+        t = np.clip(t, 0.0, 1.0)
+    v0, v1 = values[idx], values[nxt]
+    return v0 + t[:, None] * (v1 - v0), idx

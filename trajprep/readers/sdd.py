@@ -1,0 +1,328 @@
+"""Stanford Drone Dataset, official raw annotations: ``sdd/annotations/<scene>/video<k>/annotations.txt``.
+
+Each line: ``track xmin ymin xmax ymax frame lost occluded generated "label"`` (pixels of the
+reference image, 30 fps, one line per track and frame). The reader takes box centres, keeps the
+frames on the 2.5 Hz grid (``frame % 12 == 0``), drops ``lost`` boxes (outside the view), keeps
+``generated`` ones (interpolated by the annotation tool; nearly all of them) with the ``generated``
+flag set, and cuts a track where it has a gap on that grid (a lost stretch), because the windows
+stage treats an agent's rows as one continuous walk.
+
+Agent ids: ``agent_id = track * 1000 + piece`` where ``piece`` counts the pieces of a track from 0
+in frame order; ``agent_id // 1000`` is the original track id. (A track cannot have 1000 pieces in
+under 24,000 frames; longer videos with that many gaps are refused rather than renumbered.)
+
+Scene names are ``<scene>_<k>`` (``gates_2``), the TrajNet file names. Metres are pixels times the
+per-video scale: the ``Ratio`` of the version-A row of ``sdd/H_SDD.txt`` (the TrajNet table), else
+``sdd/estimated_scales.yaml`` (OpenTraj); the scene metadata says which.
+
+Only 10 of the 60 videos have annotations here, but the caption stage wants every reference image:
+the other 50 get a scene row too, with ``rows = 0`` and ``metadata.annotated = false`` (their
+``source_file`` is the reference image), so the store lists every SDD image with its scale.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from trajprep.errors import DataRootError, InputFormatError, MissingInputError
+from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame
+from trajprep.readers.text import (
+    check_frame_range,
+    check_track_order,
+    integer_column,
+    parse_labelled_table,
+    read_text,
+    split_rows,
+)
+
+NAME = "sdd"
+BASE = Path("sdd")
+FPS = 30.0
+ID_STRIDE = 1000
+
+LABELS: dict[str, str] = {
+    "Pedestrian": "pedestrian",
+    "Biker": "biker",
+    "Skater": "skater",
+    "Cart": "cart",
+    "Car": "car",
+    "Bus": "bus",
+}
+AGENT_ID_SCHEME = "track * 1000 + piece (pieces of a track split at gaps, from 0 in frame order)"
+
+_VIDEO = re.compile(r"^video(\d+)$")
+_H_FILE = re.compile(r"^(\w+)_(\d+)\.jpg$")
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Metres per pixel of one video and where it came from."""
+
+    metres_per_pixel: float
+    source: str              # "H_SDD.txt" or "estimated_scales.yaml"
+    certainty: float | None  # estimated_scales.yaml's certainty (None for H_SDD)
+
+    def homography(self) -> np.ndarray:
+        return np.diag([self.metres_per_pixel, self.metres_per_pixel, 1.0])
+
+    def metadata(self) -> dict[str, object]:
+        return {"scale": self.metres_per_pixel, "scale_source": self.source, "scale_certainty": self.certainty}
+
+
+def scene_name(scene: str, video: int) -> str:
+    return f"{scene}_{video}"
+
+
+def h_sdd_ratios(path: Path) -> dict[tuple[str, int], float]:
+    """(scene, video) -> ``Ratio`` of the version-A row of the TrajNet ``H_SDD.txt`` table."""
+    text = read_text(path, "SDD scale table")
+    lines = text.splitlines()
+    if not lines or lines[0].split("\t")[0].strip() != "File":
+        raise InputFormatError(path, 1, lines[0] if lines else "", "expected the header 'File\\tDataset\\t...\\tRatio'")
+    header = lines[0].split("\t")
+    if len(header) < 5 or header[-1].strip() != "Ratio" or header[3].strip() != "Version":
+        raise InputFormatError(path, 1, lines[0], "expected columns ... Version ... Ratio")
+    rows, numbers = split_rows(path, "\n".join(["", *lines[1:]]), len(header))
+    ratios: dict[tuple[str, int], float] = {}
+    for parts, number in zip(rows, numbers.tolist()):
+        m = _H_FILE.match(parts[0])
+        if not m:
+            raise InputFormatError(path, number, parts[0], "expected an image name '<scene>_<k>.jpg'")
+        if parts[3] not in ("A", "B"):
+            raise InputFormatError(path, number, parts[3], "version must be A or B")
+        try:
+            ratio = float(parts[-1])
+        except ValueError:
+            raise InputFormatError(path, number, parts[-1], "non-numeric ratio") from None
+        if not (np.isfinite(ratio) and ratio > 0):
+            raise InputFormatError(path, number, parts[-1], "ratio must be a positive number")
+        key = (m.group(1), int(m.group(2)))
+        if parts[3] == "A":
+            if key in ratios:
+                raise InputFormatError(path, number, parts[0], "two version-A rows for one video")
+            ratios[key] = ratio
+    return ratios
+
+
+def estimated_scales(path: Path) -> dict[tuple[str, int], tuple[float, float | None]]:
+    """(scene, video) -> (scale, certainty) of OpenTraj's ``estimated_scales.yaml``."""
+    import yaml
+
+    text = read_text(path, "SDD estimated scales")
+    try:
+        tree = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise InputFormatError(path, None if mark is None else mark.line + 1, str(exc).splitlines()[0], "invalid YAML") from exc
+    if not isinstance(tree, dict):
+        raise InputFormatError(path, None, type(tree).__name__, "expected a mapping scene -> video -> {scale, certainty}")
+    out: dict[tuple[str, int], tuple[float, float | None]] = {}
+    for scene, videos in tree.items():
+        if not isinstance(videos, dict):
+            raise InputFormatError(path, None, scene, "expected a mapping of videos under the scene")
+        for video, entry in videos.items():
+            m = _VIDEO.match(str(video))
+            scale = entry.get("scale") if isinstance(entry, dict) else None
+            certainty = entry.get("certainty") if isinstance(entry, dict) else None
+            ok = isinstance(scale, (int, float)) and not isinstance(scale, bool) and 0 < scale < 1e6
+            if m is None or not ok or not (certainty is None or isinstance(certainty, (int, float)) and abs(certainty) < 1e6):
+                raise InputFormatError(path, None, f"{scene}/{video}: {entry!r}", "expected videoK: {scale: positive number, certainty: number}")
+            out[(str(scene), int(m.group(1)))] = (float(scale), None if certainty is None else float(certainty))
+    return out
+
+
+def load_scales(data_root: Path) -> dict[tuple[str, int], Scale]:
+    """Scale of every video: H_SDD's version-A ratio where it has one, else the estimated scale."""
+    ratios = h_sdd_ratios(data_root / BASE / "H_SDD.txt")
+    estimated = estimated_scales(data_root / BASE / "estimated_scales.yaml")
+    scales = {key: Scale(value, "estimated_scales.yaml", certainty) for key, (value, certainty) in estimated.items()}
+    scales.update({key: Scale(value, "H_SDD.txt", None) for key, value in ratios.items()})
+    return scales
+
+
+def video_scale(data_root: Path, scales: dict[tuple[str, int], Scale], scene: str, video: int) -> Scale:
+    if (scene, video) not in scales:
+        raise MissingInputError(
+            data_root / BASE / "H_SDD.txt", f"scale of {scene}/video{video} (in neither H_SDD.txt nor estimated_scales.yaml)"
+        )
+    return scales[(scene, video)]
+
+
+def reference_image(data_root: Path, scene: str, video: int) -> Path:
+    return data_root / BASE / "reference" / scene / f"video{video}" / "reference.jpg"
+
+
+def videos(data_root: Path, folder: str) -> list[tuple[str, int]]:
+    """(scene, video) of every ``<folder>/<scene>/video<k>/`` directory, sorted by scene then k."""
+    base = data_root / BASE / folder
+    if not base.is_dir():
+        raise DataRootError(f"{base}: missing (see docs/data-layout.md)")
+    found = []
+    for scene_dir in base.iterdir():
+        if not scene_dir.is_dir():
+            continue
+        for video_dir in scene_dir.iterdir():
+            m = _VIDEO.match(video_dir.name)
+            if video_dir.is_dir() and m:
+                found.append((scene_dir.name, int(m.group(1))))
+    return sorted(found)
+
+
+@dataclass(frozen=True)
+class Annotations:
+    """Validated rows of one ``annotations.txt`` (all rows, file order)."""
+
+    track: np.ndarray       # int64
+    box: np.ndarray         # float64 (N, 4): xmin ymin xmax ymax
+    frame: np.ndarray       # int64
+    lost: np.ndarray        # bool
+    occluded: np.ndarray    # bool
+    generated: np.ndarray   # bool
+    agent_class: np.ndarray  # object (lower-case class)
+    lines: np.ndarray       # int64
+
+
+def parse_annotations(path: Path) -> Annotations:
+    values, labels, lines = parse_labelled_table(path, 10, integral_cols=tuple(range(9)))
+    bad = np.flatnonzero((values[:, 0] < 0) | (values[:, 0] >= 10**12))
+    if bad.size:
+        raise InputFormatError(path, int(lines[bad[0]]), f"{values[bad[0], 0]:g}", "track id outside 0..10^12")
+    track = values[:, 0].astype(np.int64)
+    frame = integer_column(path, values, lines, 5, "frame")
+    check_frame_range(path, frame, lines)
+    for col, name in ((6, "lost"), (7, "occluded"), (8, "generated")):
+        bad = np.flatnonzero((values[:, col] != 0) & (values[:, col] != 1))
+        if bad.size:
+            raise InputFormatError(path, int(lines[bad[0]]), f"{values[bad[0], col]:g}", f"{name} flag must be 0 or 1")
+    box = values[:, 1:5]
+    bad = np.flatnonzero((box[:, 0] > box[:, 2]) | (box[:, 1] > box[:, 3]))
+    if bad.size:
+        raise InputFormatError(path, int(lines[bad[0]]), box[bad[0]].tolist(), "box with xmin > xmax or ymin > ymax")
+    names, inverse = np.unique(labels.astype(str), return_inverse=True)
+    classes = []
+    for i, quoted in enumerate(names):
+        label = quoted[1:-1] if len(quoted) >= 2 and quoted[0] == quoted[-1] == '"' else quoted
+        if label not in LABELS:
+            row = int(np.flatnonzero(inverse == i)[0])
+            raise InputFormatError(path, int(lines[row]), quoted, f"unknown SDD label (known: {', '.join(LABELS)})")
+        classes.append(LABELS[label])
+    check_track_order(path, frame, track, lines)
+    return Annotations(
+        track=track,
+        box=box,
+        frame=frame,
+        lost=values[:, 6] == 1,
+        occluded=values[:, 7] == 1,
+        generated=values[:, 8] == 1,
+        agent_class=np.asarray(classes, dtype=object)[inverse] if len(lines) else np.zeros(0, dtype=object),
+        lines=lines,
+    )
+
+
+def split_pieces(path: Path, track: np.ndarray, frame: np.ndarray, lines: np.ndarray, step: int) -> np.ndarray:
+    """Piece index (from 0) of each row, rows sorted by (track, frame): a new piece after a gap > step."""
+    if track.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    new_track = np.concatenate([[True], track[1:] != track[:-1]])
+    new_piece = new_track | np.concatenate([[False], np.diff(frame) > step])
+    run = np.cumsum(new_piece) - 1
+    piece = run - run[np.flatnonzero(new_track)][np.cumsum(new_track) - 1]
+    bad = np.flatnonzero(piece >= ID_STRIDE)
+    if bad.size:
+        raise InputFormatError(path, int(lines[bad[0]]), f"track {track[bad[0]]}", f"track split into more than {ID_STRIDE} pieces")
+    return piece
+
+
+def video_tracks(path: Path, scene: str, scale: Scale, step: int) -> tuple[pl.DataFrame, dict[str, object]]:
+    """Store rows of one annotated video and the facts for its metadata."""
+    ann = parse_annotations(path)
+    keep = ~ann.lost & (ann.frame % step == 0)
+    order = np.flatnonzero(keep)[np.lexsort((ann.frame[keep], ann.track[keep]))]
+    track, frame, lines = ann.track[order], ann.frame[order], ann.lines[order]
+    piece = split_pieces(path, track, frame, lines, step)
+    box = ann.box[order]
+    px = (box[:, 0] + box[:, 2]) / 2
+    py = (box[:, 1] + box[:, 3]) / 2
+    agent = track * ID_STRIDE + piece
+    frame_df = pl.DataFrame(
+        {
+            "dataset": NAME,
+            "scene": scene,
+            "subset": "all",
+            "frame": frame,
+            "time_s": frame / FPS,
+            "agent_id": agent,
+            "agent_class": pl.Series(ann.agent_class[order].tolist(), dtype=pl.Utf8),
+            "x": px * scale.metres_per_pixel,
+            "y": py * scale.metres_per_pixel,
+            "px": px,
+            "py": py,
+            "generated": ann.generated[order],
+            "source_line": lines,
+        }
+    )
+    split_tracks = int(np.unique(track[piece > 0]).size)
+    facts = {
+        "annotated": True,
+        "tracks": int(np.unique(ann.track).size),
+        "split_tracks": split_tracks,
+        "lost_rows_dropped": int((ann.lost & (ann.frame % step == 0)).sum()),
+        "generated_rows": int(ann.generated[order].sum()),
+        "agent_id_scheme": AGENT_ID_SCHEME,
+    }
+    return frame_df, facts
+
+
+def inputs(data_root: Path, options: IngestOptions) -> list[Path]:
+    files = {data_root / BASE / "H_SDD.txt", data_root / BASE / "estimated_scales.yaml"}
+    files |= {data_root / BASE / "annotations" / s / f"video{v}" / "annotations.txt" for s, v in videos(data_root, "annotations")}
+    files |= {reference_image(data_root, s, v) for s, v in videos(data_root, "reference")}
+    return existing_inputs(files)
+
+
+def read(data_root: Path, options: IngestOptions) -> SourceTables:
+    step = options.sdd_frame_step
+    scales = load_scales(data_root)
+    annotated = set(videos(data_root, "annotations"))
+    every = sorted(annotated | set(videos(data_root, "reference")))
+    tracks: list[pl.DataFrame] = []
+    scenes: list[dict[str, object]] = []
+    for scene, video in every:
+        name = scene_name(scene, video)
+        scale = video_scale(data_root, scales, scene, video)
+        image = reference_image(data_root, scene, video)
+        wh = image_size(image)
+        if (scene, video) in annotated:
+            path = data_root / BASE / "annotations" / scene / f"video{video}" / "annotations.txt"
+            frame_df, facts = video_tracks(path, name, scale, step)
+            tracks.append(frame_df)
+            source, rows, agents = path, frame_df.height, frame_df["agent_id"].n_unique()
+            facts["class_agents"] = dict(sorted(frame_df.group_by("agent_class").agg(pl.col("agent_id").n_unique()).iter_rows()))
+        else:
+            source, rows, agents, facts = image, 0, 0, {"annotated": False}
+        scenes.append(
+            scene_row(
+                dataset=NAME,
+                scene=name,
+                subset="all",
+                source_file=str(source.relative_to(data_root)),
+                native_fps=FPS,
+                frame_step=step,
+                units="px",
+                homography=scale.homography(),
+                image_path=str(image.relative_to(data_root)),
+                image_group=name,
+                image_wh=wh,
+                rows=rows,
+                agents=agents,
+                metadata={**facts, **scale.metadata(), "video": f"{scene}/video{video}"},
+            )
+        )
+    if not tracks:
+        raise DataRootError(f"{data_root / BASE / 'annotations'}: no annotations.txt found (see docs/data-layout.md)")
+    return SourceTables(pl.concat(tracks, how="vertical_relaxed"), scenes_frame(scenes))

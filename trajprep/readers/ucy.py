@@ -1,0 +1,268 @@
+"""UCY official release (Crowds-by-Example): ``ucy-official/<scene>.vsp`` spline annotations.
+
+Format: ``N - the number of splines``, then per spline ``K - Num of control points`` and K lines
+``x y frame gaze`` (each optionally followed by `` - (2D point, m_id)``). ``students003.vsp`` goes on
+after its splines with an obstacle section (``7 - number of line obstacles`` ...), which is not
+trajectory data: its line range is recorded in the scene metadata. Files use CRLF line ends.
+
+Coordinates: for the six benchmark scenes x, y are pixels from the centre of the 720x576 frame, y
+upwards, so the image pixel is ``(x + 360, 288 - y)``. ``arxiepiskopi1.vsp`` is different: its values
+span 33 m x 7 m and give walking speeds of 0.7-1.4 m/s at 25 fps, so they are already metres; it has
+no scene image and no homography, so its pixels are null and its metres are kept as written.
+
+Resampling: each spline is evaluated every ``ucy_frame_step`` (10) frames, on the multiples of 10
+inside its control-point range, by linear interpolation between control points. Linear (not a
+cubic spline) is what the benchmark files were made with: it reproduces them to 1.2e-4 m, while
+cubic or PCHIP interpolation misses by 1-2 cm median (see docs/official-vs-benchmark.md).
+
+Metres: the benchmark uses one pixel scale for all six videos, ``X = 0.0210465 * px``,
+``Y = 0.0238660 * (576 - py)`` (origin at the bottom-left image corner), which is OpenTraj's
+``homography-opentraj/students03_H.txt`` applied to the centred coordinates. That matrix, composed
+with the centring, is the scenes' homography here. The benchmark's own ``eth-ucy/homography/*_H.txt``
+do not reproduce the benchmark metres from these pixels (0.2-1.2 m off; they belong to the paper's
+pixel conversion), and OpenTraj's ``zara0x_H.txt`` describe another world frame (x mirrored,
+0.026 m/px); neither is used.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+
+from trajprep.errors import DataRootError, InputFormatError
+from trajprep.geometry import apply_homography
+from trajprep.readers.base import (
+    IngestOptions,
+    existing_inputs,
+    SourceTables,
+    image_size,
+    load_homography_txt,
+    scene_row,
+    scenes_frame,
+)
+from trajprep.readers.eth_ucy import IMAGE_GROUPS
+from trajprep.readers.resample import grid_frames, group_bounds, inside_grid, interpolate, left_sample
+from trajprep.readers.text import MAX_FRAME, read_text
+
+NAME = "ucy"
+BASE = Path("ucy-official")
+FPS = 25.0
+FRAME_W, FRAME_H = 720, 576
+
+BENCHMARK_SCENES = ("crowds_zara01", "crowds_zara02", "crowds_zara03", "students001", "students003", "uni_examples")
+METRE_SCENES = ("arxiepiskopi1",)  # control points already in metres, no image
+SCENES = BENCHMARK_SCENES + METRE_SCENES
+METRE_HOMOGRAPHY = BASE / "homography-opentraj" / "students03_H.txt"
+
+# image pixel (px, py, 1) -> centred vsp coordinates (x, y up, 1)
+CENTRE = np.array([[1.0, 0.0, -FRAME_W / 2], [0.0, -1.0, FRAME_H / 2], [0.0, 0.0, 1.0]])
+
+_SPLINES = re.compile(r"^\s*(\d{1,9})\s*-\s*the number of splines\s*$", re.IGNORECASE)
+_POINTS = re.compile(r"^\s*(\d{1,9})\s*-\s*num of control points\s*$", re.IGNORECASE)
+_OBSTACLES = re.compile(r"^\s*\d+\s*-\s*number of .*obstacles", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class VspFile:
+    """Control points of every spline, flat: spline index (0-based), x, y, frame, gaze, line."""
+
+    path: Path
+    spline: np.ndarray        # int64 (P,)
+    points: np.ndarray        # float64 (P, 4): x, y, frame, gaze
+    lines: np.ndarray         # int64 (P,)
+    declared: int             # N of the header
+    obstacle_lines: tuple[int, int] | None  # first and last line of a trailing obstacle section
+
+
+def _point(path: Path, number: int, line: str) -> list[float] | None:
+    """The four numbers of a control-point line, or None if the line is not one."""
+    body = line.split(" - ", 1)[0]
+    parts = body.split()
+    if len(parts) != 4:
+        return None
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        return None
+    if not all(np.isfinite(values)):
+        raise InputFormatError(path, number, line.strip(), "non-finite value")
+    if values[2] != round(values[2]):
+        raise InputFormatError(path, number, parts[2], "frame must be an integer")
+    if not 0 <= values[2] <= MAX_FRAME:
+        raise InputFormatError(path, number, parts[2], f"frame outside 0..{MAX_FRAME}")
+    return values
+
+
+def parse_vsp(path: Path) -> VspFile:
+    """Parse and validate one ``.vsp`` file (errors name the file, line and value)."""
+    numbered = [(n, line) for n, line in enumerate(read_text(path, "UCY spline file").splitlines(), start=1) if line.strip()]
+    if not numbered:
+        raise InputFormatError(path, None, "", "empty spline file")
+    n0, header = numbered[0]
+    m = _SPLINES.match(header)
+    if not m:
+        raise InputFormatError(path, n0, header.strip(), "expected 'N - the number of splines'")
+    declared = int(m.group(1))
+    spline: list[int] = []
+    points: list[list[float]] = []
+    lines: list[int] = []
+    i = 1
+    for s in range(declared):
+        if i >= len(numbered):
+            raise InputFormatError(path, numbered[-1][0], f"{s} of {declared} splines", "file ends before the declared number of splines")
+        number, line = numbered[i]
+        m = _POINTS.match(line)
+        if not m:
+            problem = (
+                f"spline {s} has more control points than declared" if s and _point(path, number, line) is not None
+                else "expected 'K - Num of control points'"
+            )
+            raise InputFormatError(path, number, line.strip(), problem)
+        k = int(m.group(1))
+        if k == 0:
+            raise InputFormatError(path, number, line.strip(), "spline with no control points")
+        i += 1
+        for j in range(k):
+            if i >= len(numbered):
+                raise InputFormatError(path, numbered[-1][0], f"{j} of {k} points", f"file ends inside spline {s + 1}: fewer control points than declared")
+            number, line = numbered[i]
+            values = _point(path, number, line)
+            if values is None:
+                problem = (
+                    f"spline {s + 1} declares {k} control points, found {j}"
+                    if _POINTS.match(line) or _OBSTACLES.match(line)
+                    else "expected a control point 'x y frame gaze'"
+                )
+                raise InputFormatError(path, number, line.strip(), problem)
+            if j and values[2] <= points[-1][2]:
+                what = "duplicated control-point frame" if values[2] == points[-1][2] else "control-point frames go backwards"
+                raise InputFormatError(path, number, f"frame {values[2]:g} after {points[-1][2]:g}", what)
+            spline.append(s)
+            points.append(values)
+            lines.append(number)
+            i += 1
+    obstacle_lines = None
+    if i < len(numbered):
+        number, line = numbered[i]
+        if not _OBSTACLES.match(line):
+            problem = (
+                f"more splines than the declared {declared}" if _POINTS.match(line)
+                else f"spline {declared} has more control points than declared" if _point(path, number, line) is not None
+                else "unexpected content after the last spline"
+            )
+            raise InputFormatError(path, number, line.strip(), problem)
+        obstacle_lines = (number, numbered[-1][0])
+    return VspFile(
+        path=path,
+        spline=np.asarray(spline, dtype=np.int64),
+        points=np.asarray(points, dtype=np.float64).reshape(-1, 4),
+        lines=np.asarray(lines, dtype=np.int64),
+        declared=declared,
+        obstacle_lines=obstacle_lines,
+    )
+
+
+def centred_to_image(xy: np.ndarray) -> np.ndarray:
+    """Centred vsp pixels (y up) -> image pixels (origin top-left, y down)."""
+    return np.column_stack([xy[:, 0] + FRAME_W / 2, FRAME_H / 2 - xy[:, 1]])
+
+
+def load_metre_homography(data_root: Path) -> np.ndarray:
+    """The benchmark's UCY pixel scale as an image-pixel -> metre homography."""
+    return load_homography_txt(data_root / METRE_HOMOGRAPHY) @ CENTRE
+
+
+def resample_splines(vsp: VspFile, step: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(spline index, frame, centred xy (M, 2), source line) on the multiples of ``step`` inside each spline."""
+    start, count = group_bounds(vsp.spline)
+    frames = vsp.points[:, 2]
+    first, last = inside_grid(frames[start], frames[start + count - 1], step)
+    group, grid = grid_frames(first, last, step)
+    xy = interpolate(start, count, frames, vsp.points[:, :2], group, grid)
+    lines = vsp.lines[left_sample(start, count, frames, group, grid)]
+    return vsp.spline[start][group], grid, xy, lines
+
+
+def image_path(data_root: Path, scene: str) -> Path | None:
+    group = IMAGE_GROUPS.get(scene)
+    return None if group is None else data_root / "eth-ucy" / "image" / f"{group}_reference.png"
+
+
+def check_root(data_root: Path) -> None:
+    if not (data_root / BASE).is_dir():
+        raise DataRootError(f"{data_root / BASE}: missing (the official UCY release; see docs/data-layout.md)")
+
+
+def inputs(data_root: Path, options: IngestOptions) -> list[Path]:
+    check_root(data_root)
+    files = {data_root / BASE / f"{s}.vsp" for s in SCENES} | {data_root / METRE_HOMOGRAPHY}
+    files |= {p for s in SCENES if (p := image_path(data_root, s)) is not None}
+    return existing_inputs(files)
+
+
+def read(data_root: Path, options: IngestOptions) -> SourceTables:
+    check_root(data_root)
+    step = options.ucy_frame_step
+    h_metres = load_metre_homography(data_root)
+    tracks: list[pl.DataFrame] = []
+    scenes: list[dict[str, object]] = []
+    for scene in SCENES:
+        path = data_root / BASE / f"{scene}.vsp"
+        vsp = parse_vsp(path)
+        spline, frames, xy, lines = resample_splines(vsp, step)
+        img = image_path(data_root, scene)
+        metadata: dict[str, object] = {"splines": vsp.declared, "control_points": int(vsp.points.shape[0])}
+        if vsp.obstacle_lines is not None:
+            metadata["obstacle_section_lines"] = list(vsp.obstacle_lines)
+        if scene in METRE_SCENES:
+            metres, pixels, homography, wh = xy, np.full_like(xy, np.nan), None, None
+            metadata["coordinates"] = "control points in metres as written; no image, no homography"
+        else:
+            pixels = centred_to_image(xy)
+            metres = apply_homography(h_metres, pixels) if pixels.size else np.zeros((0, 2))
+            homography = h_metres
+            wh = image_size(img)
+            metadata["coordinates"] = "control points in pixels from the image centre, y up"
+            metadata["homography_source"] = f"{METRE_HOMOGRAPHY} (centred pixels -> metres) composed with the centring"
+        tracks.append(
+            pl.DataFrame(
+                {
+                    "dataset": NAME,
+                    "scene": scene,
+                    "subset": "all",
+                    "frame": frames,
+                    "time_s": frames / FPS,
+                    "agent_id": spline + 1,  # the benchmark files number the splines from 1
+                    "agent_class": "pedestrian",
+                    "x": metres[:, 0],
+                    "y": metres[:, 1],
+                    "px": pixels[:, 0],
+                    "py": pixels[:, 1],
+                    "generated": False,
+                    "source_line": lines,
+                }
+            ).with_columns(pl.col("px", "py").fill_nan(None))
+        )
+        scenes.append(
+            scene_row(
+                dataset=NAME,
+                scene=scene,
+                subset="all",
+                source_file=str(path.relative_to(data_root)),
+                native_fps=FPS,
+                frame_step=step,
+                units="m",
+                homography=homography,
+                image_path=None if img is None else str(img.relative_to(data_root)),
+                image_group=IMAGE_GROUPS.get(scene),
+                image_wh=wh,
+                rows=len(frames),
+                agents=len(np.unique(spline)),
+                metadata=metadata,
+            )
+        )
+    return SourceTables(pl.concat(tracks, how="vertical_relaxed"), scenes_frame(scenes))
