@@ -19,10 +19,11 @@ def raw_figures(data_root: Path, scenes: list[str]) -> dict[str, float]:
     """Agents, minutes, step speeds and peds per frame straight from ``all_data/<scene>.txt``."""
     agents, minutes, speeds, per_frame = 0, 0.0, [], []
     for scene in scenes:
+        fps = 15.0 if scene == "biwi_eth" else 25.0  # biwi_eth keeps its 15 fps video's frame numbers
         rows = np.loadtxt(data_root / "eth-ucy" / "all_data" / f"{scene}.txt")
         frame, agent, xy = rows[:, 0], rows[:, 1], rows[:, 2:4]
         agents += np.unique(agent).size
-        minutes += (frame.max() - frame.min()) / 25.0 / 60.0
+        minutes += (frame.max() - frame.min()) / fps / 60.0
         per_frame.append(np.unique(frame, return_counts=True)[1])
         for a in np.unique(agent):
             sel = agent == a
@@ -30,7 +31,7 @@ def raw_figures(data_root: Path, scenes: list[str]) -> dict[str, float]:
             order = np.argsort(f)
             f, p = f[order], p[order]
             step = np.diff(f) == 10
-            speeds.append(np.linalg.norm(np.diff(p, axis=0), axis=1)[step] / 0.4)
+            speeds.append(np.linalg.norm(np.diff(p, axis=0), axis=1)[step] / (10 / fps))
     s = np.concatenate(speeds)
     counts = np.concatenate(per_frame)
     return {"agents": agents, "minutes": minutes, "speed_mean": s.mean(), "speed_std": s.std(ddof=1), "ppf": counts.mean(), "ppf_max": counts.max()}
