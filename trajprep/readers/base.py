@@ -112,6 +112,46 @@ def scene_row(
     }
 
 
+def track_table(
+    *,
+    dataset: str,
+    scene: str,
+    subset: str,
+    frames: np.ndarray,
+    fps: float,
+    agents: np.ndarray,
+    metres: np.ndarray | None,
+    pixels: np.ndarray | None,
+    lines: np.ndarray,
+    agent_class: str | np.ndarray = "pedestrian",
+    generated: bool | np.ndarray = False,
+) -> pl.DataFrame:
+    """Track rows of one scene file in the store schema; ``metres``/``pixels`` are (N, 2) or None (unknown)."""
+    n = len(frames)
+    unknown = np.full((n, 2), np.nan)
+    metres = unknown if metres is None else np.asarray(metres, dtype=np.float64)
+    pixels = unknown if pixels is None else np.asarray(pixels, dtype=np.float64)
+    table = pl.DataFrame(
+        {
+            "dataset": dataset,
+            "scene": scene,
+            "subset": subset,
+            "frame": np.asarray(frames, dtype=np.int64),
+            "time_s": np.asarray(frames, dtype=np.float64) / fps,
+            "agent_id": np.asarray(agents, dtype=np.int64),
+            "agent_class": agent_class,
+            "x": metres[:, 0],
+            "y": metres[:, 1],
+            "px": pixels[:, 0],
+            "py": pixels[:, 1],
+            "generated": generated,
+            "source_line": np.asarray(lines, dtype=np.int64),
+        }
+    )
+    # Unknown coordinates are nulls in the store, never NaN.
+    return table.with_columns(pl.col("x", "y", "px", "py").fill_nan(None))
+
+
 def scenes_frame(rows: list[dict[str, object]]) -> pl.DataFrame:
     return pl.DataFrame(rows, schema=SCENE_SCHEMA)
 

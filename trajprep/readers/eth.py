@@ -34,6 +34,7 @@ from trajprep.readers.base import (
     load_homography_txt,
     scene_row,
     scenes_frame,
+    track_table,
 )
 from trajprep.readers.text import check_track_order, integer_column, parse_numeric_table, read_text
 
@@ -124,23 +125,7 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
         destinations = read_destinations(files["destinations"])
         pixels = world_to_image(homography, xy) if xy.size else np.zeros((0, 2))
         tracks.append(
-            pl.DataFrame(
-                {
-                    "dataset": NAME,
-                    "scene": seq,
-                    "subset": "all",
-                    "frame": frames,
-                    "time_s": frames / fps,
-                    "agent_id": agents,
-                    "agent_class": "pedestrian",
-                    "x": xy[:, 0],
-                    "y": xy[:, 1],
-                    "px": pixels[:, 0],
-                    "py": pixels[:, 1],
-                    "generated": False,
-                    "source_line": lines,
-                }
-            )
+            track_table(dataset=NAME, scene=seq, subset="all", frames=frames, fps=fps, agents=agents, metres=xy, pixels=pixels, lines=lines)
         )
         scenes.append(
             scene_row(

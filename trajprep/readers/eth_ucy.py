@@ -21,6 +21,7 @@ from trajprep.readers.base import (
     load_homography_txt,
     scene_row,
     scenes_frame,
+    track_table,
 )
 from trajprep.readers.text import read_track_table
 
@@ -96,23 +97,7 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
         fps = VIDEO_FPS.get(scene, DEFAULT_FPS)
         pixels = world_to_image(homography, xy) if xy.size else np.zeros((0, 2))
         tracks.append(
-            pl.DataFrame(
-                {
-                    "dataset": NAME,
-                    "scene": scene,
-                    "subset": subset,
-                    "frame": frames,
-                    "time_s": frames / fps,
-                    "agent_id": agents,
-                    "agent_class": "pedestrian",
-                    "x": xy[:, 0],
-                    "y": xy[:, 1],
-                    "px": pixels[:, 0],
-                    "py": pixels[:, 1],
-                    "generated": False,
-                    "source_line": lines,
-                }
-            )
+            track_table(dataset=NAME, scene=scene, subset=subset, frames=frames, fps=fps, agents=agents, metres=xy, pixels=pixels, lines=lines)
         )
         scenes.append(
             scene_row(

@@ -23,11 +23,10 @@ import re
 from pathlib import Path
 
 import numpy as np
-import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError, MissingInputError
 from trajprep.geometry import apply_homography
-from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame
+from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame, track_table
 from trajprep.readers.resample import grid_frames, group_bounds, inside_grid, interpolate, left_sample
 from trajprep.readers.text import MAX_FRAME, parse_integer_lines, read_bytes, read_text
 
@@ -145,23 +144,7 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
     source_line = line[left_sample(start, count, frames, group, grid)]
     metres = apply_homography(homography, pixels)
     agents = agent_ids[file_index[start]][group]
-    tracks = pl.DataFrame(
-        {
-            "dataset": NAME,
-            "scene": SCENE,
-            "subset": "all",
-            "frame": grid,
-            "time_s": grid / FPS,
-            "agent_id": agents,
-            "agent_class": "pedestrian",
-            "x": metres[:, 0],
-            "y": metres[:, 1],
-            "px": pixels[:, 0],
-            "py": pixels[:, 1],
-            "generated": False,
-            "source_line": source_line,
-        }
-    )
+    tracks = track_table(dataset=NAME, scene=SCENE, subset="all", frames=grid, fps=FPS, agents=agents, metres=metres, pixels=pixels, lines=source_line)
     # One source file per agent: the scene row names the folder, rows carry the line in their file.
     scene = scene_row(
         dataset=NAME,

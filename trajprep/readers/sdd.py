@@ -30,7 +30,7 @@ import numpy as np
 import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError, MissingInputError
-from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame
+from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame, track_table
 from trajprep.readers.text import (
     check_frame_range,
     check_track_order,
@@ -249,22 +249,18 @@ def video_tracks(path: Path, scene: str, scale: Scale, step: int) -> tuple[pl.Da
     px = (box[:, 0] + box[:, 2]) / 2
     py = (box[:, 1] + box[:, 3]) / 2
     agent = track * ID_STRIDE + piece
-    frame_df = pl.DataFrame(
-        {
-            "dataset": NAME,
-            "scene": scene,
-            "subset": "all",
-            "frame": frame,
-            "time_s": frame / FPS,
-            "agent_id": agent,
-            "agent_class": pl.Series(ann.agent_class[order].tolist(), dtype=pl.Utf8),
-            "x": px * scale.metres_per_pixel,
-            "y": py * scale.metres_per_pixel,
-            "px": px,
-            "py": py,
-            "generated": ann.generated[order],
-            "source_line": lines,
-        }
+    frame_df = track_table(
+        dataset=NAME,
+        scene=scene,
+        subset="all",
+        frames=frame,
+        fps=FPS,
+        agents=agent,
+        metres=np.stack([px, py], axis=1) * scale.metres_per_pixel,
+        pixels=np.stack([px, py], axis=1),
+        lines=lines,
+        agent_class=pl.Series(ann.agent_class[order].tolist(), dtype=pl.Utf8),
+        generated=ann.generated[order],
     )
     split_tracks = int(np.unique(track[piece > 0]).size)
     facts = {

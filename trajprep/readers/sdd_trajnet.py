@@ -18,7 +18,7 @@ import numpy as np
 import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError
-from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame
+from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame, track_table
 from trajprep.readers.sdd import FPS, load_scales, reference_image, video_scale
 from trajprep.readers.text import read_track_table
 
@@ -69,23 +69,7 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
             i = int(off_grid[0])
             raise InputFormatError(path, int(lines[i]), int(frames[i]), f"frame not on the {FRAME_STEP}-frame grid")
         tracks.append(
-            pl.DataFrame(
-                {
-                    "dataset": NAME,
-                    "scene": name,
-                    "subset": subset,
-                    "frame": frames,
-                    "time_s": frames / FPS,
-                    "agent_id": agents,
-                    "agent_class": "pedestrian",
-                    "x": pixels[:, 0] * scale.metres_per_pixel,
-                    "y": pixels[:, 1] * scale.metres_per_pixel,
-                    "px": pixels[:, 0],
-                    "py": pixels[:, 1],
-                    "generated": False,
-                    "source_line": lines,
-                }
-            )
+            track_table(dataset=NAME, scene=name, subset=subset, frames=frames, fps=FPS, agents=agents, metres=pixels * scale.metres_per_pixel, pixels=pixels, lines=lines)
         )
         scenes.append(
             scene_row(

@@ -43,6 +43,7 @@ from trajprep.readers.base import (
     load_homography_txt,
     scene_row,
     scenes_frame,
+    track_table,
 )
 from trajprep.readers.eth_ucy import IMAGE_GROUPS
 from trajprep.readers.resample import grid_frames, group_bounds, inside_grid, interpolate, left_sample
@@ -229,23 +230,8 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
             metadata["coordinates"] = "control points in pixels from the image centre, y up"
             metadata["homography_source"] = f"{METRE_HOMOGRAPHY} (centred pixels -> metres) composed with the centring"
         tracks.append(
-            pl.DataFrame(
-                {
-                    "dataset": NAME,
-                    "scene": scene,
-                    "subset": "all",
-                    "frame": frames,
-                    "time_s": frames / FPS,
-                    "agent_id": spline + 1,  # the benchmark files number the splines from 1
-                    "agent_class": "pedestrian",
-                    "x": metres[:, 0],
-                    "y": metres[:, 1],
-                    "px": pixels[:, 0],
-                    "py": pixels[:, 1],
-                    "generated": False,
-                    "source_line": lines,
-                }
-            ).with_columns(pl.col("px", "py").fill_nan(None))
+            # the benchmark files number the splines from 1
+            track_table(dataset=NAME, scene=scene, subset="all", frames=frames, fps=FPS, agents=spline + 1, metres=metres, pixels=pixels, lines=lines)
         )
         scenes.append(
             scene_row(
