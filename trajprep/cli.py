@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "label": "label",
     "plot": "plot",
     "caption": "caption",
+    "tokenizer": "tokenizer",
 }
 
 

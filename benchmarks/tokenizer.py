@@ -1,0 +1,144 @@
+"""Time and peak memory of training a fold's numeric BPE tokenizer (`trajprep tokenizer train`).
+
+    python benchmarks/tokenizer.py run --corpus CORPUS_DIR [--fold eth] [--metric meter] [--workers N]
+
+CORPUS_DIR must hold the fold's training file, as written by
+`trajprep export --store STORE --out CORPUS_DIR --split leave-one-out --folds eth --phases train
+--variants meter-multimodal` (~6.1 M records, ~10.8 GB for eth); without it the benchmark says so
+and exits with status 1: it never measures a stand-in silently.
+
+For a measurement before the real corpus exists, `synth` writes a clearly *synthetic* corpus: the
+golden train-mini records (../shared/golden/train-mini, 9,225 lines) replicated with every decimal
+number perturbed (v -> v * scale + shift, re-printed with 2 decimals; one scale/shift per variant):
+
+    python benchmarks/tokenizer.py synth --out /tmp/synth --fold eth --lines 6110845
+    python benchmarks/tokenizer.py run --corpus /tmp/synth --fold eth
+    rm -r /tmp/synth
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import random
+import re
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from trajprep.tokenizer.corpus import corpus_file_name, find_corpus_file  # noqa: E402
+
+NUMBER = re.compile(rb"-?\d+\.\d+")
+
+
+def peak_rss_mib() -> tuple[float, float]:
+    """Peak resident memory of this process and of its largest finished child (MiB; Linux KiB units)."""
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return own, children
+
+
+def run(args: argparse.Namespace) -> int:
+    corpus = Path(args.corpus)
+    name = corpus_file_name(args.fold, "train", args.metric, "multimodal")
+    path = find_corpus_file(corpus, name) if corpus.is_dir() else None
+    if path is None:
+        print(
+            f"benchmark: no training corpus {corpus / name} (nor .zst/.gz): write it with `trajprep export "
+            f"--store STORE --out {corpus} --split leave-one-out --folds {args.fold} --phases train "
+            f"--variants {args.metric}-multimodal`, or run `synth` for a synthetic stand-in.",
+            file=sys.stderr,
+        )
+        return 1
+    from trajprep.tokenizer.train import TrainOptions, train_tokenizers
+
+    size = path.stat().st_size
+    with tempfile.TemporaryDirectory(prefix="tokbench-") as tmp:
+        started = time.perf_counter()
+        result = train_tokenizers(
+            corpus, args.fold, Path(tmp) / "bpe", ["bpe"], TrainOptions(vocab_size=args.vocab_size, metric=args.metric),
+            workers=args.workers, progress=False, evaluate=False,
+        )
+        seconds = time.perf_counter() - started
+    own, children = peak_rss_mib()
+    counts = result.counts
+    print(f"corpus         {path} ({size / 1e9:.2f} GB on disk, {counts.records:,} records, {counts.sentences:,} sentences)")
+    print(f"pieces         {counts.pieces:,} whitespace-delimited, {len(counts.counts):,} distinct")
+    print(f"count pass     {counts.seconds:.1f} s ({size / counts.seconds / 1e6:.0f} MB/s)")
+    print(f"total          {seconds:.1f} s (count + sentencepiece BPE + tokenizer.json)")
+    print(f"peak RSS       {own:.0f} MiB main process, {children:.0f} MiB largest worker")
+    return 0
+
+
+def synth(args: argparse.Namespace) -> int:
+    golden = Path(args.golden) / "hotel-train-8-12-meter-multimodal.json.gz"
+    base = gzip.open(golden).read().split(b"\n")[:-1]
+    # Cut the base once into literal text and numbers; each variant re-prints only the numbers.
+    segments, numbers = [], []
+    for line in base:
+        last = 0
+        for match in NUMBER.finditer(line):
+            segments.append(line[last:match.start()])
+            numbers.append(float(match.group()))
+            last = match.end()
+        segments.append(line[last:] + b"\n")
+        numbers.append(None)
+    rng = random.Random(args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / corpus_file_name(args.fold, "train", "meter", "multimodal")
+    variants = []
+    for _ in range(args.variants):
+        scale, shift = rng.uniform(0.6, 1.6), rng.uniform(-9.0, 9.0)
+        parts = []
+        for text, value in zip(segments, numbers):
+            parts.append(text)
+            if value is not None:
+                parts.append(b"%.2f" % (value * scale + shift))
+        variants.append(b"".join(parts))
+    written = 0
+    with open(target, "wb") as handle:
+        while written < args.lines:
+            for blob in variants:
+                take = min(len(base), args.lines - written)
+                if take == len(base):
+                    handle.write(blob)
+                else:
+                    handle.write(b"\n".join(blob.split(b"\n")[:take]) + b"\n")
+                written += take
+                if written >= args.lines:
+                    break
+    meta = {"synthetic": True, "source": str(golden), "lines": written, "variants": args.variants, "seed": args.seed}
+    (out / "SYNTHETIC.json").write_text(json.dumps(meta, indent=2) + "\n")
+    print(f"wrote SYNTHETIC corpus {target}: {written:,} lines, {target.stat().st_size / 1e9:.2f} GB")
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    p_run = sub.add_parser("run", help="time `tokenizer train` (BPE) on a corpus directory")
+    p_run.add_argument("--corpus", required=True)
+    p_run.add_argument("--fold", default="eth")
+    p_run.add_argument("--metric", default="meter", choices=["meter", "pixel"])
+    p_run.add_argument("--vocab-size", type=int, default=1224)
+    p_run.add_argument("--workers", type=int, default=None)
+    p_syn = sub.add_parser("synth", help="write a SYNTHETIC corpus from the golden train-mini records")
+    p_syn.add_argument("--out", required=True)
+    p_syn.add_argument("--fold", default="eth")
+    p_syn.add_argument("--lines", type=int, default=6_110_845)
+    p_syn.add_argument("--variants", type=int, default=64)
+    p_syn.add_argument("--seed", type=int, default=0)
+    p_syn.add_argument("--golden", default=str(REPO.parent / "shared" / "golden" / "train-mini"))
+    args = parser.parse_args()
+    return run(args) if args.cmd == "run" else synth(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

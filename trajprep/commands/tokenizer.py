@@ -1,0 +1,102 @@
+"""``trajprep tokenizer train`` / ``trajprep tokenizer report``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from trajprep.errors import MissingInputError
+from trajprep.tokenizer.options import MODEL_TYPES, REPORT_FILE, TrainOptions
+
+METRICS = ("meter", "pixel")
+
+
+@click.group("tokenizer")
+def tokenizer() -> None:
+    """Train the numeric tokenizer on a fold's corpus, or report on a trained one."""
+
+
+def _print_rows(rows: list[dict[str, object]]) -> None:
+    from trajprep.tokenizer.report import format_table
+
+    click.echo(format_table(rows))
+    for row in rows:
+        example = row.get("example")
+        if example:
+            click.echo(f"\n{row['model']}: {example['text']}\n  -> {' | '.join(example['tokens'])}")
+
+
+@tokenizer.command("train")
+@click.option("--corpus", required=True, type=click.Path(file_okay=False), help="Corpus directory (`trajprep export --out`).")
+@click.option("--fold", required=True, help="Fold whose training file to read, e.g. eth.")
+@click.option(
+    "--model", "models", multiple=True, default=("bpe",), show_default=True,
+    type=click.Choice([*MODEL_TYPES, "all"]), help="Tokenizer type; repeat (or `all`) to train several from one counting pass.",
+)
+@click.option("--vocab-size", type=click.IntRange(min=16), default=TrainOptions.vocab_size, show_default=True)
+@click.option("--metric", type=click.Choice(METRICS), default=TrainOptions.metric, show_default=True, help="Which training file: metres or pixels.")
+@click.option("--variant", default=TrainOptions.variant, show_default=True, help="File name postfix after the metric.")
+@click.option("--no-numeric-split", is_flag=True, help="Do not pre-split numbers (the paper's code: numbers may merge with brackets and commas).")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Counting processes (default: one per core).")
+@click.option("--eval-file", type=click.Path(dir_okay=False), default=None, help="Corpus file to measure on (default: the fold's test file, else the first --eval-limit training records).")
+@click.option("--eval-limit", type=click.IntRange(min=1), default=20_000, show_default=True)
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Tokenizer directory (several models: one subdirectory each).")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def train(
+    corpus: str, fold: str, models: tuple[str, ...], vocab_size: int, metric: str, variant: str,
+    no_numeric_split: bool, workers: int | None, eval_file: str | None, eval_limit: int, out: str, quiet: bool,
+) -> None:
+    """Train on the ``observation`` and ``forecast`` text of CORPUS/<fold>-train-8-12-<metric>-<variant>.json
+    (or .json.zst / .json.gz) and write a Hugging Face tokenizer directory plus tokenizer_report.json."""
+    from trajprep.tokenizer.train import train_tokenizers
+
+    chosen = list(MODEL_TYPES) if "all" in models else list(dict.fromkeys(models))
+    if eval_file is not None and not Path(eval_file).is_file():
+        raise MissingInputError(eval_file, "evaluation corpus file")
+    options = TrainOptions(vocab_size=vocab_size, metric=metric, variant=variant, numeric_split=not no_numeric_split)
+    result = train_tokenizers(
+        Path(corpus), fold, Path(out), chosen, options, workers=workers, progress=not quiet,
+        eval_file=Path(eval_file) if eval_file else None, eval_limit=eval_limit,
+    )
+    counts = result.counts
+    click.echo(
+        f"counted {counts.pieces:,} pieces ({len(counts.counts):,} distinct) in {counts.records:,} records "
+        f"of {', '.join(counts.files)} in {counts.seconds:.1f} s"
+    )
+    rows = list(result.reports.values())
+    evaluation = rows[0].get("evaluation") if rows else None
+    if evaluation:
+        click.echo(f"measured on {evaluation['records']:,} records of {evaluation['file']}")
+    _print_rows(rows)
+    for model_type, directory in result.directories.items():
+        click.echo(f"{model_type}: {directory}")
+
+
+@tokenizer.command("report")
+@click.option("--tokenizer", "tokenizer_dir", required=True, type=click.Path(file_okay=False), help="Directory holding tokenizer.json.")
+@click.option("--eval-file", required=True, type=click.Path(dir_okay=False), help="Corpus file to measure on.")
+@click.option("--eval-limit", type=click.IntRange(min=1), default=None, help="Only the first N records.")
+@click.option("--json", "as_json", is_flag=True, help="Print the row as JSON instead of a table.")
+def report(tokenizer_dir: str, eval_file: str, eval_limit: int | None, as_json: bool) -> None:
+    """Measure an existing tokenizer (vocabulary, coverage, tokens per sentence, ROUGE-1 round trip)."""
+    from tokenizers import Tokenizer
+
+    from trajprep.tokenizer.report import evaluate_tokenizer, load_eval_sentences
+
+    path = Path(tokenizer_dir) / "tokenizer.json"
+    if not path.is_file():
+        raise MissingInputError(path, "tokenizer.json (train one with `trajprep tokenizer train`)")
+    if not Path(eval_file).is_file():
+        raise MissingInputError(eval_file, "evaluation corpus file")
+    row: dict[str, object] = {"model": Path(tokenizer_dir).name}
+    saved = Path(tokenizer_dir) / REPORT_FILE
+    if saved.is_file():
+        row["model"] = json.loads(saved.read_text(encoding="utf-8")).get("model", row["model"])
+    row.update(evaluate_tokenizer(Tokenizer.from_file(str(path)), *load_eval_sentences(Path(eval_file), eval_limit)))
+    row["evaluation"] = {"file": eval_file, "limit": eval_limit}
+    if as_json:
+        click.echo(json.dumps(row, indent=2))
+    else:
+        _print_rows([row])
