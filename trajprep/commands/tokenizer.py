@@ -48,7 +48,7 @@ def train(
     corpus: str, fold: str, models: tuple[str, ...], vocab_size: int, metric: str, variant: str,
     no_numeric_split: bool, workers: int | None, eval_file: str | None, eval_limit: int, out: str, quiet: bool,
 ) -> None:
-    """Train on the ``observation`` and ``forecast`` text of CORPUS/<fold>-train-8-12-<metric>-<variant>.json
+    """Train on the observation and forecast text of CORPUS/<fold>-train-8-12-<metric>-<variant>.json
     (or .json.zst / .json.gz) and write a Hugging Face tokenizer directory plus tokenizer_report.json."""
     from trajprep.tokenizer.train import train_tokenizers
 
