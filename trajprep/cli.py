@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "plot": "plot",
     "caption": "caption",
     "tokenizer": "tokenizer",
+    "export": "export",
 }
 
 

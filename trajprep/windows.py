@@ -260,7 +260,7 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
         members[targets, 0] = targets
         members[targets, 1 : 1 + m] = np.take_along_axis(
             np.broadcast_to(peds[:, None, :], (win.size, n, n)), near, axis=-1
-        ).reshape(-1, m)
+        ).reshape(targets.size, m)  # explicit rows: m is 0 for lone pedestrians (min_peds=1)
         size[targets] = 1 + m
     if shuffle_seed is not None:
         shuffle_neighbours(members, size, shuffle_seed)

@@ -1,0 +1,157 @@
+"""Wall time and peak memory of ``trajprep export`` on the two reference workloads.
+
+(a) fold univ, phase test, meter-multimodal   (paper's code: 42.8 s, 0.97 GB)
+(b) fold eth, phase train, meter-multimodal   6,110,845 records, ~10.8 GB (paper's code: ~27 min, ~30 GiB)
+
+Each run is the real command line in a subprocess. Memory is sampled every 20 ms over the whole
+process tree (the command and its workers) from ``/proc``: the peak of the summed RSS (shared pages
+counted once per process, so an over-estimate) and of the summed PSS (shared pages split between the
+processes that map them: the tree's real footprint); ``ru_maxrss`` is the largest single process.
+The output directory is deleted after each run (case (b) writes ~11 GB).
+
+    python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--keep]
+
+Without ``--store`` an ETH/UCY store is ingested into a temporary directory first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+CASES = {
+    "a": {"folds": "univ", "phases": "test", "variants": "meter-multimodal", "paper": "42.8 s, 0.97 GB"},
+    "b": {"folds": "eth", "phases": "train", "variants": "meter-multimodal", "paper": "~27 min, ~30 GiB"},
+}
+
+
+def _tree(pid: int) -> list[int]:
+    """pid and all its descendants."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as fh:
+                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+        children.setdefault(ppid, []).append(int(entry))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo.extend(children.get(p, []))
+    return out
+
+
+def _memory_kb(pid: int) -> tuple[int, int]:
+    """(RSS, PSS) of one process in kB (0 if it is gone)."""
+    rss = pss = 0
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as fh:
+            for line in fh:
+                if line.startswith("Rss:"):
+                    rss = int(line.split()[1])
+                elif line.startswith("Pss:"):
+                    pss = int(line.split()[1])
+    except OSError:
+        pass
+    return rss, pss
+
+
+class Sampler(threading.Thread):
+    def __init__(self, pid: int, period: float = 0.02) -> None:
+        super().__init__(daemon=True)
+        self.pid, self.period = pid, period
+        self.peak_rss = self.peak_pss = 0
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        while not self.stop.is_set():
+            rss = pss = 0
+            for p in _tree(self.pid):
+                r, s = _memory_kb(p)
+                rss, pss = rss + r, pss + s
+            self.peak_rss, self.peak_pss = max(self.peak_rss, rss), max(self.peak_pss, pss)
+            time.sleep(self.period)
+
+
+def run_case(name: str, store: Path, jobs: int, keep: bool) -> dict:
+    case = CASES[name]
+    out = Path(tempfile.mkdtemp(prefix=f"trajprep-bench-{name}-"))
+    cmd = [sys.executable, "-m", "trajprep", "export", "--store", str(store), "--out", str(out), "--split", "leave-one-out",
+           "--folds", case["folds"], "--phases", case["phases"], "--variants", case["variants"], "--jobs", str(jobs), "--no-progress"]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sampler = Sampler(proc.pid)
+    sampler.start()
+    stdout, stderr = proc.communicate()
+    wall = time.perf_counter() - t0
+    sampler.stop.set()
+    sampler.join()
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        shutil.rmtree(out, ignore_errors=True)
+        raise SystemExit(f"case {name} failed ({proc.returncode}):\n{stdout}\n{stderr}")
+    manifest = json.loads((out / "manifest.json").read_text())
+    files = manifest["files"]
+    result = {
+        "case": name,
+        "command": " ".join(cmd[1:]),
+        "wall_s": round(wall, 2),
+        "records": sum(f["total_records"] for f in files.values()),
+        "bytes": sum(f["bytes"] for f in files.values()),
+        "peak_rss_sum_mb": round(sampler.peak_rss / 1024, 1),
+        "peak_pss_sum_mb": round(sampler.peak_pss / 1024, 1),
+        "max_process_rss_mb": round(usage.ru_maxrss / 1024, 1),
+        "cpu_s": round(usage.ru_utime + usage.ru_stime, 1),
+        "paper": case["paper"],
+        "load_avg_1min": os.getloadavg()[0],
+    }
+    if keep:
+        result["out"] = str(out)
+    else:
+        shutil.rmtree(out)
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--store", type=Path, default=None)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--cases", default="a,b")
+    parser.add_argument("--keep", action="store_true", help="keep the output directories")
+    args = parser.parse_args(argv)
+    tmp = None
+    store = args.store
+    if store is None:
+        tmp = Path(tempfile.mkdtemp(prefix="trajprep-bench-store-"))
+        store = tmp / "store"
+        subprocess.run([sys.executable, "-m", "trajprep", "ingest", "--out", str(store), "eth-ucy"], check=True, stdout=subprocess.DEVNULL)
+    try:
+        for name in args.cases.split(","):
+            r = run_case(name.strip(), store, args.jobs, args.keep)
+            print(
+                f"({r['case']}) {r['records']:,} records, {r['bytes'] / 1e9:.2f} GB: wall {r['wall_s']:.1f} s, "
+                f"cpu {r['cpu_s']:.1f} s, peak RSS (tree sum) {r['peak_rss_sum_mb']:.0f} MB, "
+                f"peak PSS (tree sum) {r['peak_pss_sum_mb']:.0f} MB, largest process {r['max_process_rss_mb']:.0f} MB "
+                f"[paper: {r['paper']}; load avg {r['load_avg_1min']:.1f}]"
+            )
+            print(json.dumps(r))
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

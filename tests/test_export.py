@@ -1,0 +1,324 @@
+"""``trajprep export``: byte-exact against the paper's files, resumable, atomic, compressed, loadable."""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from labels import compute_labels
+from trajprep.corpus.assemble import ChunkAssembler, file_context
+from trajprep.corpus.export import ExportOptions, Exporter, PhaseSpec, export_corpus, split_phases
+from trajprep.corpus.inputs import PhaseInput, SceneInfo, load_phase, store_captions
+from trajprep.corpus.numfmt import NumberFormatter
+from trajprep.corpus.reference import reference_lines
+from trajprep.corpus.variants import VARIANTS, Variant
+from trajprep.errors import SplitError
+from trajprep.splits import SplitPart
+from trajprep.store import TrackStore
+from trajprep.windows import WindowOptions, build_windows, concat_windows, prompt_sets
+
+# golden/train-mini/README.md: sha256 of the uncompressed files
+TRAIN_MINI_SHA256 = {
+    "meter-multimodal": "ced2f6dd19a03997ce28182516ada83ca41e0b4184caf6a79fdbb27b5b6218c7",
+    "pixel-multimodal": "fc9ebb555d19e3641de644b5dd3bcf85636bbc1bb7d81a8d2afcccad9e50c7e1",
+    "meter-nocontext": "8c7ee07fb459cd302954c78126ab8b2d80a18768daadce0b43fd03f9aa6ad51e",
+}
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def eth_test_export(tmp_path_factory: pytest.TempPathFactory, eth_ucy_store: Path, cli) -> Path:
+    """Fold eth, phase test, all 8 variants, through the command line (2 worker processes)."""
+    out = tmp_path_factory.mktemp("corpus") / "eth-test"
+    cli("export", "--store", eth_ucy_store, "--out", out, "--split", "leave-one-out", "--folds", "eth", "--phases", "test", "--jobs", "2")
+    return out
+
+
+@pytest.fixture(scope="module")
+def train_mini_store(tmp_path_factory: pytest.TempPathFactory, shared_root: Path, data_root: Path, cli) -> Path:
+    """A store whose only file is golden/train-mini's input, as eth-ucy/train/biwi_hotel_train.txt."""
+    root = tmp_path_factory.mktemp("train-mini")
+    data = root / "data" / "eth-ucy"
+    (data / "train").mkdir(parents=True)
+    shutil.copy(shared_root / "golden/train-mini/input/train/biwi_hotel_train.txt", data / "train")
+    for folder in ("homography", "image"):
+        (data / folder).symlink_to(data_root / "eth-ucy" / folder)
+    cli("ingest", "--data", root / "data", "--out", root / "store", "eth-ucy")
+    return root / "store"
+
+
+# --------------------------------------------------------------------------- golden files
+
+
+@pytest.mark.parametrize("variant", [v.name for v in VARIANTS])
+def test_cli_eth_test_is_byte_identical_to_the_paper(eth_test_export: Path, shared_root: Path, variant: str) -> None:
+    name = f"eth-test-8-12-{variant}.json"
+    assert (eth_test_export / name).read_bytes() == (shared_root / "golden/eth-test" / name).read_bytes()
+
+
+def test_train_phase_is_byte_identical_to_the_paper(train_mini_store: Path, shared_root: Path, tmp_path: Path) -> None:
+    """200x augmentation and the seeded neighbour shuffle: the golden train files, from explicit split parts."""
+    store = TrackStore.open(train_mini_store)
+    spec = PhaseSpec("hotel", "train", (SplitPart("eth-ucy", "biwi_hotel", "train"),))
+    variants = tuple(Variant.parse(v) for v in TRAIN_MINI_SHA256)
+    results = export_corpus(store, tmp_path, [spec], ExportOptions(variants=variants, jobs=2))
+    assert {r.name for r in results} == {f"hotel-train-8-12-{v}.json" for v in TRAIN_MINI_SHA256}
+    for v, digest in TRAIN_MINI_SHA256.items():
+        name = f"hotel-train-8-12-{v}.json"
+        data = (tmp_path / name).read_bytes()
+        assert hashlib.sha256(data).hexdigest() == digest
+        assert data == gzip.decompress((shared_root / "golden/train-mini" / f"{name}.gz").read_bytes())
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    entry = manifest["files"]["hotel-train-8-12-meter-multimodal.json"]
+    assert entry["records"] == {"forecast": 9000, "destination": 45, "direction": 45, "group": 45, "collision": 45, "mimicry": 45}
+    assert entry["sha256"] == TRAIN_MINI_SHA256["meter-multimodal"] and entry["augmentations"] == 200
+
+
+# --------------------------------------------------------------------------- fast path = reference
+
+
+def random_phase(seed: int, *, train: bool, min_peds: int = 1) -> PhaseInput:
+    """Random scenes with 1..7 pedestrians per window, coordinates chosen to hit formatting edge cases."""
+    rng = np.random.default_rng(seed)
+    options = WindowOptions(min_peds=min_peds)
+    parts, scenes = [], []
+    for s, name in enumerate(["biwi_eth", "biwi_hotel", 'odd "scene"\\name']):
+        rows = []
+        for agent in range(int(rng.integers(2, 9))):
+            first = int(rng.integers(0, 6)) * 10
+            steps = int(rng.integers(20, 26))
+            start = rng.normal(0, 8, 2)
+            walk = np.cumsum(rng.normal(0, 0.4, (steps, 2)), axis=0) + start
+            kind = rng.integers(0, 4)
+            if kind == 1:    # half-cent values: exact binary ties after a shift or flip
+                walk = np.round(walk * 8) / 8
+            elif kind == 2:  # just below zero, and far from it
+                walk = np.where(rng.random(walk.shape) < 0.5, -rng.random(walk.shape) * 0.006, walk * 12)
+            elif kind == 3:  # standing still
+                walk = np.repeat(walk[:1], steps, axis=0)
+            for k in range(steps):
+                rows.append((first + 10 * k, agent, walk[k, 0], walk[k, 1]))
+        rows = np.array(rows)
+        parts.append(build_windows(rows[:, 0], rows[:, 1], rows[:, 2:], scene=name, options=options))
+        h = np.array([[0.03 + 0.01 * s, 0.002, -4.0], [0.001, 0.028, -3.0], [1e-5, 2e-5, 0.5 + 0.1 * s]])
+        scenes.append(SceneInfo("synthetic", name, "all", h, (640 + 16 * s, 480)))
+    windows = concat_windows(parts)
+    window_scene = np.concatenate([np.full(p.num_windows, i) for i, p in enumerate(parts)])
+    prompts = prompt_sets(windows, shuffle_seed=0 if train else None)
+    return PhaseInput(windows, prompts, window_scene, tuple(scenes), train)
+
+
+CAPTIONS = ["a view of people walking on the snow covered ground.", 'café “quoted” \\ back\nslash\ttab "x"', ""]
+
+
+def assembled(phase: PhaseInput, variant: Variant, labels, chunk: int) -> bytes:
+    ctx = file_context(phase, variant, CAPTIONS, labels)
+    asm = ChunkAssembler()
+    return b"".join(
+        asm.chunk(ctx, kind, s, min(s + chunk, ctx.num_targets)).tobytes() for kind in variant.tasks for s in range(0, ctx.num_targets, chunk)
+    )
+
+
+@pytest.mark.parametrize("jit", [True, False], ids=["numba", "join"])
+@pytest.mark.parametrize("seed", [1, 2])
+def test_assembled_lines_equal_json_dumps_of_the_records(seed: int, jit: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every variant, val/test phase: the byte assembler writes json.dumps(round_floats(record)) exactly."""
+    if not jit:
+        monkeypatch.setenv("TRAJPREP_NO_JIT", "1")
+    phase = random_phase(seed, train=False)
+    assert {1, 5} <= set(phase.prompts.size.tolist())  # lone pedestrians and full prompt sets
+    labels = compute_labels(phase.windows, phase.prompts, "lmtraj")
+    for variant in VARIANTS:
+        expected = "".join(reference_lines(phase, variant, CAPTIONS, labels)).encode()
+        assert assembled(phase, variant, labels, chunk=1 + seed * 3) == expected, variant.name
+
+
+@pytest.mark.parametrize("name", ["meter-multimodal", "pixel-multimodal-nocontext"])
+def test_assembled_train_lines_equal_json_dumps_of_the_records(name: str) -> None:
+    """Train phase: 200 augmentations (float32 shifts, float64 flips, swaps, reversal) on random data."""
+    phase = random_phase(7, train=True, min_peds=2)
+    keep = int(phase.windows.offsets[4])  # the first 4 windows keep the reference quick
+    w = phase.windows
+    small = type(w)(w.scene[:4], w.frame[:4], w.offsets[:5], w.agent_id[:keep], w.traj[:keep], w.non_linear[:keep], w.obs_len)
+    phase = PhaseInput(small, prompt_sets(small, shuffle_seed=0), phase.window_scene[:4], phase.scenes, True)
+    labels = compute_labels(phase.windows, phase.prompts, "lmtraj")
+    variant = Variant.parse(name)
+    expected = "".join(reference_lines(phase, variant, CAPTIONS, labels)).encode()
+    assert assembled(phase, variant, labels, chunk=3) == expected
+
+
+FORMATTER = NumberFormatter()  # keeps its fraction tables across examples
+
+
+@settings(max_examples=250, deadline=None)
+@given(st.lists(st.floats(min_value=-1e7, max_value=1e7, allow_nan=False, width=64), min_size=1, max_size=40))
+def test_number_formats_equal_python(values: list[float]) -> None:
+    x = np.array(values + [np.float32(v).item() for v in values] + [round(v, 3) + 0.005 for v in values])
+    fmt = FORMATTER
+    assert fmt.fixed2(x).texts() == [format(v, ".2f") for v in x.tolist()]
+    assert fmt.json6(x).texts() == [json.dumps(round(v, 6)) for v in x.tolist()]
+    ints = np.round(x).astype(np.int64)
+    assert fmt.integer(ints).texts() == [str(v) for v in ints.tolist()]
+
+
+# --------------------------------------------------------------------------- files: resume, atomic, compress
+
+
+def test_manifest_and_card(eth_test_export: Path) -> None:
+    manifest = json.loads((eth_test_export / "manifest.json").read_text())
+    assert manifest["split"] == "leave-one-out" and set(manifest["versions"]) >= {"trajprep", "numpy"}
+    assert len(manifest["files"]) == 8
+    for name, entry in manifest["files"].items():
+        path = eth_test_export / name
+        assert entry["sha256"] == sha256(path) and entry["bytes"] == path.stat().st_size
+        assert entry["total_records"] == len(path.read_bytes().splitlines()) == sum(entry["records"].values())
+        assert entry["records"]["forecast"] == 181
+    card = (eth_test_export / "README.md").read_text()
+    assert card.startswith("---\n") and "config_name: eth-test-8-12-meter-multimodal" in card
+
+
+def test_resume_skips_finished_files(eth_ucy_store: Path, cli, tmp_path: Path) -> None:
+    args = ["export", "--store", eth_ucy_store, "--out", tmp_path, "--folds", "eth", "--phases", "test", "--variants", "meter-multimodal,meter,pixel"]
+    cli(*args)
+    stamp = {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("eth-*.json")}
+    again = cli(*args)
+    assert "0 written, 3 skipped" in again.stdout
+    assert {p.name: p.stat().st_mtime_ns for p in tmp_path.glob("eth-*.json")} == stamp
+    (tmp_path / "eth-test-8-12-meter.json").unlink()
+    (tmp_path / "eth-test-8-12-pixel.json").write_bytes(b"truncated")  # wrong size: redone
+    third = cli(*args)
+    assert "2 written, 1 skipped" in third.stdout
+    assert (tmp_path / "eth-test-8-12-meter-multimodal.json").stat().st_mtime_ns == stamp["eth-test-8-12-meter-multimodal.json"]
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert all(e["sha256"] == sha256(tmp_path / n) for n, e in manifest["files"].items())
+    # a changed option (the label profile) redoes only the files it affects
+    fourth = cli(*args, "--profile", "corrected")
+    assert "1 written, 2 skipped" in fourth.stdout
+
+
+class _Interrupt(Exception):
+    pass
+
+
+class _StopAfter:
+    """A progress receiver that interrupts the export after ``n`` chunks."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def add_total(self, records: int) -> None:
+        pass
+
+    def update(self, records: int) -> None:
+        self.n -= 1
+        if self.n < 0:
+            raise _Interrupt
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_interrupted_export_leaves_no_partial_file_and_resumes(train_mini_store: Path, tmp_path: Path, jobs: int) -> None:
+    store = TrackStore.open(train_mini_store)
+    spec = PhaseSpec("hotel", "train", (SplitPart("eth-ucy", "biwi_hotel", "train"),))
+    options = ExportOptions(variants=(Variant.parse("meter"), Variant.parse("meter-multimodal")), jobs=jobs)
+    shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+    with pytest.raises(_Interrupt):
+        Exporter(store, tmp_path, options).export([spec], _StopAfter(2))  # inside the second file
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert "hotel-train-8-12-meter-multimodal.json" not in names
+    assert not [n for n in names if n.endswith(".tmp")]
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert list(manifest["files"]) == ["hotel-train-8-12-meter.json"]
+    if shm_before:
+        assert set(os.listdir("/dev/shm")) <= shm_before  # the shared-memory slots are gone
+    (tmp_path / ".hotel-train-8-12-meter-multimodal.json.abc.tmp").write_bytes(b"left by a killed run")
+    results = Exporter(store, tmp_path, options).export([spec])
+    assert [r.skipped for r in results] == [True, False]
+    assert sha256(tmp_path / "hotel-train-8-12-meter-multimodal.json") == TRAIN_MINI_SHA256["meter-multimodal"]
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize("codec", ["zstd", "gzip"])
+def test_compressed_output_decompresses_to_the_same_bytes(eth_ucy_store: Path, eth_test_export: Path, cli, tmp_path: Path, codec: str) -> None:
+    cli("export", "--store", eth_ucy_store, "--out", tmp_path, "--folds", "eth", "--phases", "test", "--variants", "pixel-multimodal", "--compress", codec)
+    suffix = {"zstd": ".zst", "gzip": ".gz"}[codec]
+    packed = tmp_path / f"eth-test-8-12-pixel-multimodal.json{suffix}"
+    if codec == "zstd":
+        import zstandard
+
+        data = zstandard.ZstdDecompressor().stream_reader(packed.open("rb")).read()
+    else:
+        data = gzip.decompress(packed.read_bytes())
+    plain = eth_test_export / "eth-test-8-12-pixel-multimodal.json"
+    assert data == plain.read_bytes()
+    entry = json.loads((tmp_path / "manifest.json").read_text())["files"][packed.name]
+    assert entry["content_sha256"] == sha256(plain) and entry["sha256"] == sha256(packed)
+
+
+def test_load_dataset_reads_an_exported_file(eth_test_export: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
+    datasets = pytest.importorskip("datasets")
+    path = eth_test_export / "eth-test-8-12-meter-multimodal.json"
+    ds = datasets.load_dataset("json", data_files=str(path), split="train", cache_dir=str(tmp_path))
+    lines = path.read_text().splitlines()
+    assert ds.num_rows == len(lines) == 1086
+    assert ds.column_names == list(json.loads(lines[0]))
+    assert ds[0] == json.loads(lines[0]) and ds[1085] == json.loads(lines[-1])
+
+
+# --------------------------------------------------------------------------- profiles, splits, errors
+
+
+def test_corrected_profile_changes_only_labels(eth_ucy_store: Path, eth_test_export: Path, cli, tmp_path: Path) -> None:
+    cli("export", "--store", eth_ucy_store, "--out", tmp_path, "--folds", "eth", "--phases", "test", "--variants", "meter-multimodal", "--profile", "corrected")
+    name = "eth-test-8-12-meter-multimodal.json"
+    new = [json.loads(x) for x in (tmp_path / name).read_text().splitlines()]
+    old = [json.loads(x) for x in (eth_test_export / name).read_text().splitlines()]
+    assert len(new) == len(old)
+    changed = {r["type"] for r, o in zip(new, old) if r != o}
+    assert changed and changed <= {"direction", "group", "collision", "mimicry"}
+    for r, o in zip(new, old):
+        assert {k: v for k, v in r.items() if k != "forecast"} == {k: v for k, v in o.items() if k != "forecast"}
+    store = TrackStore.open(eth_ucy_store)
+    spec = split_phases(store, "leave-one-out", ["eth"], ["test"])[0]
+    phase = load_phase(store, spec.parts, train=False)
+    lab = compute_labels(phase.windows, phase.prompts, "corrected")
+    expected = "".join(reference_lines(phase, Variant.parse("meter-multimodal"), store_captions(store, phase.scenes), lab))
+    assert (tmp_path / name).read_text() == expected
+
+
+def test_trajnet_split_exports_every_test_trajectory(tmp_path: Path, data_root: Path, cli) -> None:
+    """sdd-trajnet: metres through the TrajNet ratio, quarter pixels; lone pedestrians kept (min_peds 1)."""
+    if not (data_root / "sdd/trajnet-ynet-pixel").is_dir():
+        pytest.skip("no TrajNet SDD split in the data root")
+    cli("ingest", "--data", data_root, "--out", tmp_path / "store", "sdd-trajnet")
+    cli("export", "--store", tmp_path / "store", "--out", tmp_path / "out", "--split", "trajnet", "--phases", "test", "--variants", "meter-nocontext,pixel-nocontext")
+    store = TrackStore.open(tmp_path / "store")
+    spec = split_phases(store, "trajnet", None, ["test"])[0]
+    phase = load_phase(store, spec.parts, train=False, options=WindowOptions(min_peds=1))
+    assert phase.num_targets == 2829  # the benchmark's test trajectories
+    for v in ("meter-nocontext", "pixel-nocontext"):
+        got = (tmp_path / "out" / f"sdd-test-8-12-{v}.json").read_text()
+        assert got == "".join(reference_lines(phase, Variant.parse(v), None, None))
+
+
+def test_cli_errors_are_one_line(eth_ucy_store: Path, cli, tmp_path: Path) -> None:
+    bad_variant = cli("export", "--store", eth_ucy_store, "--out", tmp_path, "--variants", "meter-fancy", check=False)
+    assert bad_variant.returncode == 2 and "unknown corpus variant 'meter-fancy'" in bad_variant.stderr
+    bad_fold = cli("export", "--store", eth_ucy_store, "--out", tmp_path, "--folds", "mars", check=False)
+    assert bad_fold.returncode == 2 and "no fold 'mars'" in bad_fold.stderr
+    missing = cli("export", "--store", eth_ucy_store, "--out", tmp_path, "--split", "gcs-time", check=False)
+    assert missing.returncode == 2 and "error:" in missing.stderr and "Traceback" not in missing.stderr
+    with pytest.raises(SplitError):
+        split_phases(TrackStore.open(eth_ucy_store), "trajnet")

@@ -1,0 +1,92 @@
+"""``trajprep export``: a thin shell over :mod:`trajprep.corpus.export`."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import click
+
+from labels import PROFILES
+from trajprep.commands.common import store_option
+from trajprep.corpus.export import ExportOptions, Exporter, default_window, split_phases
+from trajprep.corpus.variants import VARIANTS, Variant
+from trajprep.corpus.writer import COMPRESSORS
+from trajprep.splits import SPLITS
+from trajprep.store import TrackStore
+
+
+def _names(given: tuple[str, ...]) -> list[str]:
+    """Repeated or comma-separated values, in order, without repeats."""
+    return list(dict.fromkeys(n.strip() for value in given for n in value.split(",") if n.strip()))
+
+
+class _Bar:
+    """tqdm progress over records; the total grows as each phase is planned."""
+
+    def __init__(self, enabled: bool | None) -> None:
+        from tqdm import tqdm
+
+        # tqdm's disable=None: only when stderr is a terminal
+        disable = None if enabled is None else not enabled
+        self._bar = tqdm(total=0, unit="rec", unit_scale=True, desc="export", disable=disable, dynamic_ncols=True)
+
+    def add_total(self, records: int) -> None:
+        self._bar.total = (self._bar.total or 0) + records
+        self._bar.refresh()
+
+    def update(self, records: int) -> None:
+        self._bar.update(records)
+
+    def close(self) -> None:
+        self._bar.close()
+
+
+@click.command("export")
+@store_option
+@click.option("--out", "out", type=click.Path(file_okay=False), default="corpus", show_default=True, help="Output directory (files, manifest.json, README.md).")
+@click.option("--split", type=click.Choice(list(SPLITS)), default="leave-one-out", show_default=True, help="Registered split whose folds and phases to export.")
+@click.option("--folds", multiple=True, help="Folds (repeat or comma-separate; default: all of the split).")
+@click.option("--phases", multiple=True, help="Phases (repeat or comma-separate; default: all of the split).")
+@click.option("--variants", multiple=True, help=f"File variants (default: all 8): {', '.join(v.name for v in VARIANTS)}.")
+@click.option("--profile", type=click.Choice(list(PROFILES)), default="lmtraj", show_default=True, help="Pseudo-label thresholds of the multimodal files.")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes building chunks.")
+@click.option("--compress", type=click.Choice(list(COMPRESSORS)), default=None, help="Write .json.zst or .json.gz instead of .json.")
+@click.option("--min-peds", type=click.IntRange(min=1), default=None, help="Keep windows with at least this many pedestrians (default: 2, the paper's; trajnet: 1, every test trajectory).")
+@click.option("--progress/--no-progress", default=None, help="Progress bar (default: when stderr is a terminal).")
+def export(
+    store: str,
+    out: str,
+    split: str,
+    folds: tuple[str, ...],
+    phases: tuple[str, ...],
+    variants: tuple[str, ...],
+    profile: str,
+    jobs: int,
+    compress: str | None,
+    min_peds: int | None,
+    progress: bool | None,
+) -> None:
+    """Write the LMTraj question-answering corpus of a split: every variant of every fold and phase.
+
+    Files are <fold>-<phase>-8-12-<meter|pixel>[-multimodal][-nocontext].json, plus manifest.json and a
+    dataset card README.md. Finished files (same inputs and options in the manifest) are skipped.
+    """
+    track_store = TrackStore.open(store)
+    chosen = tuple(Variant.parse(n) for n in _names(variants)) or VARIANTS
+    specs = split_phases(track_store, split, _names(folds) or None, _names(phases) or None)
+    window = default_window(split) if min_peds is None else replace(default_window(split), min_peds=min_peds)
+    options = ExportOptions(variants=chosen, profile=profile, jobs=jobs, compress=compress, window=window, split=split)
+    bar = _Bar(progress)
+    t0 = time.perf_counter()
+    try:
+        results = Exporter(track_store, Path(out), options).export(specs, bar)
+    finally:
+        bar.close()
+    written = [r for r in results if not r.skipped]
+    for r in results:
+        state = "unchanged, skipped" if r.skipped else f"{r.seconds:.1f} s"
+        click.echo(f"{r.name}: {r.records:,} records, {r.bytes / 1e6:,.1f} MB ({state})")
+    total = sum(r.bytes for r in written)
+    click.echo(f"{len(written)} written, {len(results) - len(written)} skipped, {total / 1e9:.2f} GB in {time.perf_counter() - t0:.1f} s -> {out}")

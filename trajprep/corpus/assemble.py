@@ -1,0 +1,352 @@
+"""The corpus lines of a range of targets as bytes, assembled without building any record object.
+
+Every record of one task type is the same sequence of pieces: template text, the record's id, a
+per-target header, caption and answer, and for each shown point two coordinate pieces —
+``(x, `` + ``y), `` in the prompt text, ``[x, `` + ``y], `` in the JSON arrays (the last point of a
+trajectory without the trailing ``, ``). A chunk of targets is built in four steps:
+
+1. **Values.** For the chunk's pedestrians, every coordinate an augmentation can produce (each shift,
+   flipped or not, per axis and step) is computed once with the paper's numeric types (float32 metres
+   shifted in place, float64 after a flip; int32 pixels) — :func:`coordinate_values`.
+2. **Pieces.** Each value is formatted once, vectorised (:mod:`trajprep.corpus.numfmt`), with its
+   punctuation, into a byte pool (:class:`trajprep.corpus.kernel.PiecePool`).
+3. **Index.** Per record, the piece ids in line order, as one (records, pieces) int32 matrix made by
+   broadcasting: an augmentation decides the steps shown (reversed or not), which axis comes first
+   (swapped or not) and which shift/flip variant of each value; absent prompt members map to the empty
+   piece.
+4. **Concatenation.** :class:`trajprep.corpus.kernel.PieceKernel` copies the pieces out in order.
+
+The result is exactly ``json.dumps(round_floats(record)) + "\\n"`` per record
+(:mod:`trajprep.corpus.reference`); the tests compare the two byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from trajprep import prompts
+from trajprep.corpus.augment import Augmentations, augmentations
+from trajprep.corpus.inputs import Coordinates, PhaseInput
+from trajprep.corpus.kernel import PieceKernel, PiecePool, Pieces, PoolData
+from trajprep.corpus.numfmt import ByteColumn, NumberFormatter
+from trajprep.corpus.variants import Variant
+from trajprep.errors import TrajprepError
+from trajprep.windows import MAX_PROMPT_PEDS
+
+RELATION_LABELS: tuple[str, ...] = ("direction",) + prompts.RELATION_TYPES
+
+
+def _json_text(text: str) -> bytes:
+    """A string's JSON-escaped form without the quotes (text inside a JSON string)."""
+    return json.dumps(text)[1:-1].encode("ascii")
+
+
+@dataclass(frozen=True)
+class FileContext:
+    """Everything needed to produce any chunk of one corpus file (arrays and per-target strings)."""
+
+    variant: Variant
+    train: bool
+    obs_len: int
+    pred_len: int
+    traj: np.ndarray            # (P, T, 2) float32 metres or int32 pixels
+    flip_centre: np.ndarray     # (P, 2) of each pedestrian row's scene: float64 metres / int32 pixels
+    members: np.ndarray         # (P, MAX) prompt sets, -1 padded
+    size: np.ndarray            # (P,)
+    headers: np.ndarray         # (P, W) uint8 per target: '"scene": ..., "non_linear_ped": ...', NUL padded
+    header_length: np.ndarray   # (P,)
+    captions: tuple[bytes, ...]  # per scene: the JSON-escaped caption
+    target_scene: np.ndarray    # (P,) scene of each target
+    labels: dict[str, np.ndarray] | None  # direction, group, collision, mimicry: (P,) codes
+
+    @property
+    def num_targets(self) -> int:
+        return int(self.traj.shape[0])
+
+    @property
+    def augmentations(self) -> Augmentations:
+        return augmentations(self.train)
+
+    def records_per_target(self, kind: str) -> int:
+        return self.augmentations.count if kind == "forecast" else 1
+
+
+def file_context(phase: PhaseInput, variant: Variant, captions: Sequence[str] | None, labels: object | None) -> FileContext:
+    """Gather the arrays and per-target strings of one file (per target, not per record)."""
+    w = phase.windows
+    coords: Coordinates = phase.coordinates(variant.units)
+    scene = phase.target_scene
+    names = [json.dumps(s.scene) for s in phase.scenes]
+    headers = [
+        f'"scene": {names[s]}, "frame": {f}, "n_ped": {n}, "ped_id": {i}, "non_linear_ped": {"true" if b else "false"}'.encode()
+        for s, f, n, i, b in zip(
+            scene.tolist(), np.repeat(w.frame, w.n_ped).tolist(), np.repeat(w.n_ped, w.n_ped).tolist(), w.ped_index.tolist(), w.non_linear.tolist()
+        )
+    ]
+    header_length = np.array([len(h) for h in headers], dtype=np.int64)
+    width = int(header_length.max(initial=0))
+    header_table = np.frombuffer(b"".join(h.ljust(width, b"\0") for h in headers), dtype=np.uint8).reshape(len(headers), width)
+    needs_caption = variant.multimodal or variant.context
+    if needs_caption and captions is None:
+        raise TrajprepError(f"variant {variant.name} needs scene captions")
+    escaped = [_json_text(c) for c in captions] if needs_caption else [b""] * len(phase.scenes)
+    label_arrays = None
+    if variant.multimodal:
+        if labels is None:
+            raise TrajprepError(f"variant {variant.name} needs labels")
+        label_arrays = {k: np.asarray(getattr(labels, k)) for k in RELATION_LABELS}
+    return FileContext(
+        variant=variant,
+        train=phase.train,
+        obs_len=w.obs_len,
+        pred_len=w.pred_len,
+        traj=coords.traj,
+        flip_centre=coords.flip_centre[scene] if len(phase.scenes) else np.zeros((0, 2)),
+        members=phase.prompts.members,
+        size=phase.prompts.size,
+        headers=header_table,
+        header_length=header_length,
+        captions=tuple(escaped),
+        target_scene=scene,
+        labels=label_arrays,
+    )
+
+
+def coordinate_values(base: np.ndarray, centre: np.ndarray, shifts: np.ndarray | None, flips: np.ndarray) -> np.ndarray:
+    """(U, T, 2, NJ, NF): every coordinate each shift and flip makes, in the paper's numeric types.
+
+    Metres: ``a += shift`` keeps float32 (numpy adds in float64 and stores float32), ``-a + centre``
+    then gives float64. Pixels stay int32 throughout. ``shifts=None``: the positions as they are —
+    not even ``+ 0``, which would turn -0.0 into 0.0 (the paper's forecast records always add a shift,
+    its other five types never do).
+    """
+    is_float = np.issubdtype(base.dtype, np.floating)
+    out = np.empty(base.shape + (1 if shifts is None else shifts.size, flips.size), dtype=np.float64 if is_float else np.int64)
+    for j, s in enumerate([None] if shifts is None else shifts.tolist()):
+        if s is None:
+            shifted = base
+        elif is_float:
+            shifted = (base.astype(np.float64) + s).astype(np.float32)
+        else:
+            shifted = base + np.int32(s)
+        for f, flip in enumerate(flips.tolist()):
+            if not flip:
+                out[..., j, f] = shifted
+            elif is_float:
+                out[..., j, f] = (-shifted).astype(np.float64) + centre[:, None, :]
+            else:
+                out[..., j, f] = -shifted + centre[:, None, :].astype(np.int32)
+    return out
+
+
+def _with_punctuation(col: ByteColumn, before: bytes, after: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows ``before + number + after`` (data, start, length), built by placing bytes around each text."""
+    n, w = col.data.shape
+    b, a = len(before), len(after)
+    width = b + w + a
+    data = np.zeros((n, width), dtype=np.uint8)
+    data[:, b : b + w] = col.data
+    rows = np.arange(n) * width
+    for i, ch in enumerate(before):
+        data.ravel()[rows + col.start + i] = ch
+    end = b + col.start + col.length
+    for i, ch in enumerate(after):
+        data.ravel()[rows + end + i] = ch
+    return data, col.start, col.length + b + a
+
+
+@dataclass(frozen=True)
+class _CoordPieces:
+    """Piece ids of every value of a chunk as the first / second coordinate of a point."""
+
+    first: int    # open + v + ", "
+    second: int   # v + close + ", "
+    last: int     # v + close (a trajectory's last point)
+
+
+def _add_coordinates(pool: PiecePool, col: ByteColumn, open_: bytes, close: bytes) -> _CoordPieces:
+    first = pool.add_rows(*_with_punctuation(col, open_, prompts.COORD_SEPARATOR.encode()))
+    second = pool.add_rows(*_with_punctuation(col, b"", close + prompts.TRAJ_SEPARATOR.encode()))
+    last = pool.add_views(second, -len(prompts.TRAJ_SEPARATOR))
+    return _CoordPieces(first, second, last)
+
+
+@dataclass(frozen=True)
+class _Coordinates:
+    """The formatted coordinates of a chunk's pedestrians (shared by the chunk's record types)."""
+
+    owner: FileContext       # keeps the context alive while cached (the cache key is its id)
+    peds: np.ndarray         # (U,) pedestrian rows
+    local: np.ndarray        # (n_t, M) position of each prompt member in ``peds``
+    pool: PoolData
+    empty: int
+    text: _CoordPieces
+    json: _CoordPieces
+
+
+# Formatted coordinates kept between chunks without augmentation: a file's record types after the
+# forecast (and a val/test file's forecast) cover the same targets in the same chunks.
+COORDINATE_CACHE_BYTES = 64 << 20
+
+
+@dataclass
+class ChunkAssembler:
+    """Builds chunks of corpus lines; keeps its number tables, compiled kernel and recent coordinates."""
+
+    numbers: NumberFormatter = field(default_factory=NumberFormatter)
+    kernel: PieceKernel = field(default_factory=PieceKernel)
+    _cache: dict = field(default_factory=dict, repr=False)
+
+    def _format(self, values: np.ndarray, units: str, json_style: bool) -> ByteColumn:
+        if units == "pixel":
+            return self.numbers.integer(values)
+        return self.numbers.json6(values) if json_style else self.numbers.fixed2(values)
+
+    def chunk(self, ctx: FileContext, kind: str, start: int, stop: int) -> np.ndarray:
+        """(bytes,) uint8: the lines of type ``kind`` for targets ``start:stop``."""
+        return self.kernel.to_array(self.pieces(ctx, kind, start, stop))
+
+    def _coordinates(self, ctx: FileContext, start: int, stop: int, aug: Augmentations, shifted: bool) -> _Coordinates:
+        key = (id(ctx), start, stop, aug.count, shifted)
+        if key in self._cache:
+            self._cache[key] = self._cache.pop(key)  # most recent last
+            return self._cache[key]
+        if shifted and aug.count == 1 and not np.any(aug.shift):
+            # a shift by (0, 0) changes nothing but -0.0: reuse the unshifted coordinates unless one occurs
+            plain = self._coordinates(ctx, start, stop, aug, shifted=False)
+            base = ctx.traj[plain.peds]
+            if not (np.issubdtype(base.dtype, np.floating) and np.any((base == 0) & np.signbit(base))):
+                return plain
+        members = ctx.members[start:stop]
+        present = np.arange(members.shape[1])[None, :] < ctx.size[start:stop, None]
+        peds, local = np.unique(np.where(present, members, members[:, :1]), return_inverse=True)
+        shifts, flips = np.unique(aug.shift), np.unique(aug.flip)
+        values = coordinate_values(ctx.traj[peds], ctx.flip_centre[peds], shifts if shifted else None, flips).ravel()
+        units = ctx.variant.units
+        pool = PiecePool()
+        empty = pool.add(b"")
+        text = _add_coordinates(pool, self._format(values, units, False), prompts.COORD_PREFIX.encode(), prompts.COORD_SUFFIX.encode())
+        js = _add_coordinates(pool, self._format(values, units, True), b"[", b"]")
+        coords = _Coordinates(ctx, peds, local.reshape(members.shape), pool.freeze(), empty, text, js)
+        if aug.count == 1 and coords.pool.nbytes <= COORDINATE_CACHE_BYTES // 2:
+            self._cache[key] = coords
+            while sum(c.pool.nbytes for c in self._cache.values()) > COORDINATE_CACHE_BYTES:
+                self._cache.pop(next(iter(self._cache)))
+        return coords
+
+    def pieces(self, ctx: FileContext, kind: str, start: int, stop: int) -> Pieces:
+        """The pieces of the lines of type ``kind`` for targets ``start:stop`` (ids continue the file's count)."""
+        aug = ctx.augmentations if kind == "forecast" else augmentations(False)
+        A = aug.count
+        obs_len, pred_len = ctx.obs_len, ctx.pred_len
+        T = obs_len + pred_len
+        n_t = max(stop - start, 0)
+        size = ctx.size[start:stop]
+        M = ctx.members.shape[1]
+        present = np.arange(M)[None, :] < size[:, None]           # (n_t, M)
+
+        # 1-2. every coordinate value of the chunk's pedestrians, formatted once with its punctuation;
+        # only forecast records shift (a shift by 0 still turns -0.0 into 0.0)
+        coords = self._coordinates(ctx, start, stop, aug, shifted=kind == "forecast")
+        local, empty, text, js = coords.local, coords.empty, coords.text, coords.json
+        pool = PiecePool(coords.pool.count)
+        shifts, flips = np.unique(aug.shift), np.unique(aug.flip)
+
+        # 3. the piece ids of every record; value id = ((u * T + t) * 2 + axis) * NJ * NF + j * NF + f
+        NJ, NF = shifts.size, flips.size
+        per_step = 2 * NJ * NF
+        jx = np.searchsorted(shifts, aug.shift[:, 0])
+        jy = np.searchsorted(shifts, aug.shift[:, 1])
+        f = np.searchsorted(flips, aug.flip)
+        # swap shows the y column first: y shifted by sy (and flipped about the y centre)
+        first_off = np.where(aug.swap, NJ * NF + jy * NF, jx * NF) + f   # (A,)
+        second_off = np.where(aug.swap, jx * NF, NJ * NF + jy * NF) + f
+        steps = np.where(aug.reverse[:, None], np.arange(T)[::-1][None, :], np.arange(T)[None, :])
+        obs_steps, pred_steps = steps[:, :obs_len], steps[:, obs_len:]
+
+        # Row (target i, augmentation a) = pattern[a] + offset[i] column by column (kernel.Pieces).
+        patterns: list[np.ndarray] = []   # (A, w) or (1, w)
+        offsets: list[np.ndarray] = []    # (n_t, w) or (1, w); negative: the empty piece
+
+        def block(pattern: np.ndarray, offset: np.ndarray) -> None:
+            patterns.append(np.broadcast_to(pattern, (A, pattern.shape[-1])))
+            offsets.append(np.broadcast_to(offset, (n_t, offset.shape[-1])))
+
+        def const(piece: bytes) -> None:
+            block(np.array([[pool.add(piece)]]), np.zeros((1, 1), dtype=np.int64))
+
+        def per_target(ids: np.ndarray) -> None:
+            block(np.zeros((1, 1), dtype=np.int64), ids.reshape(n_t, 1))
+
+        def points(u: np.ndarray, step: np.ndarray, pc: _CoordPieces, show: np.ndarray | None = None) -> None:
+            """Two pieces per point of pedestrians ``u`` (n_t,) at ``step`` (A, L)."""
+            L = step.shape[1]
+            pattern = np.empty((A, 2 * L), dtype=np.int64)
+            pattern[:, 0::2] = pc.first + first_off[:, None] + step * per_step
+            pattern[:, 1::2] = pc.second + second_off[:, None] + step * per_step
+            pattern[:, -1] += pc.last - pc.second
+            offset = np.repeat((u.astype(np.int64) * T * per_step)[:, None], 2 * L, axis=1)
+            if show is not None:
+                offset[~show] = -1
+            block(pattern, offset)
+
+        const(b'{"id": ')
+        ids = self.numbers.integer(np.arange(start * A, stop * A) if kind == "forecast" else np.arange(start, stop))
+        id_base = pool.add_rows(ids.data, ids.start, ids.length)
+        block(np.arange(A)[:, None], (id_base + np.arange(n_t) * A)[:, None])
+        const(b', "type": ' + json.dumps(kind).encode() + b", ")
+        per_target(pool.add_rows(ctx.headers[start:stop], np.zeros(n_t, dtype=np.int64), ctx.header_length[start:stop]) + np.arange(n_t))
+        u0 = local[:, 0]
+        const(b', "obs_traj": [')
+        points(u0, obs_steps, js)
+        const(b'], "pred_traj": [')
+        points(u0, pred_steps, js)
+        head, tail = prompts.QUESTION_ANSWER_TEMPLATE.split("{context}")
+        const(b'], "observation": "' + _json_text(head.format(question=prompts.question(kind, pred_len=pred_len))))
+        captions = pool.add_bytes(ctx.captions) + ctx.target_scene[start:stop]
+        if kind != "forecast":
+            per_target(captions)  # the paper puts the caption first in the other five types
+            const(b" ")
+        hist_head, hist_tail = prompts.HISTORY_TEMPLATE.split("{text}")
+        for k in range(M):
+            show = present[:, k]
+            lead = "" if k == 0 else " "
+            per_target(np.where(show, pool.add(_json_text(lead + hist_head.format(i=k) + prompts.TRAJ_PREFIX)), -1))
+            points(local[:, k], obs_steps, text, show)
+            per_target(np.where(show, pool.add(_json_text(prompts.TRAJ_SUFFIX + hist_tail.format(obs_len=obs_len))), -1))
+        if kind == "forecast" and ctx.variant.context:
+            const(b" ")
+            per_target(captions)
+        const(_json_text(tail) + b'", "forecast": "')
+        if kind == "forecast":
+            a_head, a_tail = prompts.ANSWERS["forecast"].split("{text}")
+            const(_json_text(a_head.format(target=prompts.TARGET) + prompts.TRAJ_PREFIX))
+            points(u0, pred_steps, text)
+            const(_json_text(prompts.TRAJ_SUFFIX + a_tail.format(pred_len=pred_len)))
+        elif kind == "destination":
+            a_head, a_tail = prompts.ANSWERS["destination"].split("{coord}")
+            const(_json_text(a_head.format(target=prompts.TARGET)))
+            points(u0, np.full((A, 1), T - 1), text)
+            const(_json_text(a_tail.format(pred_len=pred_len)))
+        else:
+            if ctx.labels is None:
+                raise TrajprepError(f"{kind} records need labels")
+            answers = prompts.direction_answers() if kind == "direction" else prompts.relation_answers(kind, MAX_PROMPT_PEDS - 1)
+            codes = ctx.labels[kind][start:stop].astype(np.int64)
+            if codes.size and (codes.min() < 0 or codes.max() >= len(answers)):
+                raise TrajprepError(f"{kind} label out of range ({codes.min()}..{codes.max()})")
+            per_target(pool.add_bytes([_json_text(a) for a in answers]) + codes)
+        const(b'"}\n')
+
+        pattern = np.concatenate(patterns, axis=1).astype(np.int32)
+        offset = np.concatenate(offsets, axis=1).astype(np.int32)
+        return Pieces(coords.pool, pool.freeze(), np.ascontiguousarray(pattern), np.ascontiguousarray(offset), empty)
+
+
+def chunk_bytes(ctx: FileContext, kind: str, start: int, stop: int) -> bytes:
+    """The lines of type ``kind`` for targets ``start:stop`` (a one-off assembler)."""
+    return ChunkAssembler().chunk(ctx, kind, start, stop).tobytes()

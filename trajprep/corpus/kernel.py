@@ -1,0 +1,215 @@
+"""Concatenate pieces of a byte pool by index: the exporter's one compiled loop.
+
+A record line is a sequence of pieces (template text, a formatted number with its punctuation, a
+header); :class:`Pieces` holds a pool of them and, per record, the piece ids in line order. Writing
+copies ``pool[start[e] : start[e] + length[e]]`` for every id ``e``, row by row. With numba (a
+dependency) this is :mod:`trajprep.corpus._jit`, a loop of unaligned 8-byte copies; without it (or with
+``TRAJPREP_NO_JIT=1``) the same bytes come from ``bytes.join``, several times slower.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+SLACK = 8
+ROW_BYTES_GUESS = 4096  # first output allocation per row (virtual memory: untouched pages cost nothing)
+JIT_ENV = "TRAJPREP_NO_JIT"
+
+
+def jit_disabled() -> bool:
+    return os.environ.get(JIT_ENV, "") not in ("", "0")
+
+
+@dataclass(frozen=True)
+class PoolData:
+    """A frozen piece pool: piece ``e`` is ``data[start[e] : start[e] + length[e]]``."""
+
+    data: np.ndarray    # (B + SLACK,) uint8
+    start: np.ndarray   # (E,) int64
+    length: np.ndarray  # (E,) int32
+
+    @property
+    def count(self) -> int:
+        return int(self.start.shape[0])
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.data.nbytes + self.start.nbytes + self.length.nbytes)
+
+
+@dataclass(frozen=True)
+class Pieces:
+    """Two piece pools and the pieces of each output row.
+
+    Piece ids below ``first.count`` are in ``first`` (the chunk's coordinates, shared by every record
+    type of the chunk), the others in ``second`` (template text, ids, headers, answers). Rows are
+    (target ``i``, augmentation ``a``) pairs, ``r = i * A + a``; row ``r`` is the pieces
+    ``pattern[a, c] + offset[i, c]`` for every column ``c``, or the ``empty`` piece where
+    ``offset[i, c] < 0`` (an absent prompt member). Per-augmentation and per-target parts add up
+    because every coordinate table is laid out as (target stride) + (augmentation variant).
+    """
+
+    first: PoolData
+    second: PoolData
+    pattern: np.ndarray  # (A, K) int32
+    offset: np.ndarray   # (n, K) int32, negative: the empty piece
+    empty: int
+
+    @property
+    def rows(self) -> int:
+        return int(self.offset.shape[0] * self.pattern.shape[0])
+
+    def index(self, first_row: int = 0, stop_row: int | None = None) -> np.ndarray:
+        """(rows, K) piece ids (materialised; the compiled kernel never needs this)."""
+        ids = self.pattern[None, :, :] + self.offset[:, None, :]
+        ids = np.where(self.offset[:, None, :] < 0, self.empty, ids)
+        return ids.reshape(self.rows, -1)[first_row:stop_row]
+
+    def lengths(self) -> np.ndarray:
+        return np.concatenate([self.first.length, self.second.length])
+
+
+class PieceKernel:
+    """Writes :class:`Pieces` out (compiled once per process, on first use or :meth:`warm_up`)."""
+
+    def __init__(self) -> None:
+        self._jit = None
+        self._tried = False
+
+    def __getstate__(self) -> dict:
+        return {}  # compiled code does not travel; a copy loads it again
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__()
+
+    def _load(self):
+        if not self._tried:
+            self._tried = True
+            if not jit_disabled():
+                try:
+                    from trajprep.corpus import _jit
+                except ImportError:  # numba missing: the bytes.join path gives the same bytes
+                    self._jit = None
+                else:
+                    self._jit = _jit.write_rows
+        return self._jit
+
+    @property
+    def compiled(self) -> bool:
+        return self._load() is not None
+
+    def warm_up(self) -> None:
+        """Compile (or load the cached machine code) now, e.g. before forking workers."""
+        first = PiecePool()
+        first.add_bytes([b"", b"a"])
+        second = PiecePool(first.count)
+        second.add(b"b")
+        pieces = Pieces(first.freeze(), second.freeze(), np.array([[1, 2, 0]], dtype=np.int32), np.zeros((1, 3), dtype=np.int32), 0)
+        self.to_array(pieces)
+
+    def to_array(self, pieces: Pieces, first_row: int = 0) -> np.ndarray:
+        """(bytes,) uint8: rows ``first_row..``, in order."""
+        parts: list[np.ndarray] = []
+        row = first_row
+        per_row = ROW_BYTES_GUESS
+        while row < pieces.rows:
+            out = np.empty((pieces.rows - row) * per_row + SLACK, dtype=np.uint8)
+            done, written = self.write_into(pieces, out, row)
+            if done == row:  # a row longer than the guess: retry with more room per row
+                per_row *= 4
+                continue
+            parts.append(out[:written])
+            row = done
+        if not parts:
+            return np.zeros(0, dtype=np.uint8)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def write_into(self, pieces: Pieces, out: np.ndarray, first_row: int = 0) -> tuple[int, int]:
+        """Write rows ``first_row..`` into ``out`` (uint8) while they fit; returns (next row, bytes written).
+
+        ``out`` must keep :data:`SLACK` spare bytes at its end.
+        """
+        jit = self._load()
+        if jit is None:
+            room = out.shape[0] - SLACK
+            lengths = pieces.lengths()[pieces.index(first_row)].sum(axis=1)
+            fits = int(np.searchsorted(np.cumsum(lengths), room, side="right"))
+            data = _join_pieces(pieces, first_row, first_row + fits)
+            out[: len(data)] = np.frombuffer(data, dtype=np.uint8)
+            return first_row + fits, len(data)
+        a, b = pieces.first, pieces.second
+        max_piece = max(int(a.length.max(initial=0)), int(b.length.max(initial=0)))
+        row, written = jit(a.data, a.start, a.length, b.data, b.start, b.length, pieces.pattern, pieces.offset, pieces.empty, out, first_row, max_piece)
+        return int(row), int(written)
+
+
+def _join_pieces(pieces: Pieces, first_row: int, stop_row: int | None) -> bytes:
+    """Rows ``first_row:stop_row`` with ``bytes.join`` (no compiler)."""
+    table = []
+    for pool in (pieces.first, pieces.second):
+        raw = pool.data.tobytes()
+        table += [raw[s : s + n] for s, n in zip(pool.start.tolist(), pool.length.tolist())]
+    return b"".join(map(table.__getitem__, pieces.index(first_row, stop_row).ravel().tolist()))
+
+
+class PiecePool:
+    """Collects pieces (rows of byte tables, or byte strings) into one pool; ids count from ``first_id``."""
+
+    def __init__(self, first_id: int = 0) -> None:
+        self._blocks: list[np.ndarray] = []
+        self._starts: list[np.ndarray] = []
+        self._lengths: list[np.ndarray] = []
+        self._size = 0
+        self._first_id = first_id
+        self._count = 0
+
+    @property
+    def count(self) -> int:
+        """The id after the last piece (``first_id`` + pieces so far)."""
+        return self._first_id + self._count
+
+    def _append(self, block: np.ndarray | None, starts: np.ndarray, lengths: np.ndarray) -> int:
+        if block is not None:
+            self._blocks.append(block)
+            self._size += block.shape[0]
+        self._starts.append(starts.astype(np.int64, copy=False))
+        self._lengths.append(lengths.astype(np.int32, copy=False))
+        first = self.count
+        self._count += int(starts.shape[0])
+        return first
+
+    def add_rows(self, data: np.ndarray, start: np.ndarray, length: np.ndarray) -> int:
+        """Rows of an (n, w) table, piece i at ``data[i, start[i] : start[i] + length[i]]``; returns the first id."""
+        n, w = data.shape
+        starts = self._size + np.arange(n, dtype=np.int64) * w + start
+        return self._append(np.ascontiguousarray(data, dtype=np.uint8).ravel(), starts, np.asarray(length))
+
+    def add_bytes(self, items: Sequence[bytes]) -> int:
+        """Byte strings as pieces; returns the first id."""
+        lengths = np.fromiter((len(b) for b in items), dtype=np.int64, count=len(items))
+        starts = self._size + np.cumsum(lengths) - lengths
+        return self._append(np.frombuffer(b"".join(items), dtype=np.uint8), starts, lengths)
+
+    def add(self, item: bytes) -> int:
+        return self.add_bytes([item])
+
+    def add_views(self, first: int, length_change: int) -> int:
+        """The pieces of the block that starts at id ``first`` again, ``length_change`` bytes longer."""
+        at = first - self._first_id
+        for starts, lengths in zip(self._starts, self._lengths):
+            if at == 0:
+                if (lengths + length_change < 0).any():
+                    raise ValueError("a piece view cannot have a negative length")
+                return self._append(None, starts, lengths + length_change)
+            at -= starts.shape[0]
+        raise ValueError(f"no block of pieces starts at id {first}")
+
+    def freeze(self) -> PoolData:
+        data = np.concatenate(self._blocks + [np.zeros(SLACK, dtype=np.uint8)])
+        start = np.concatenate(self._starts) if self._starts else np.zeros(0, dtype=np.int64)
+        length = np.concatenate(self._lengths) if self._lengths else np.zeros(0, dtype=np.int32)
+        return PoolData(data, start, length)

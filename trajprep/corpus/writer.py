@@ -1,0 +1,323 @@
+"""Streaming a corpus file: chunks of targets, built in order by one or more processes, written atomically.
+
+- :func:`plan_chunks` cuts a file into chunks of about :data:`CHUNK_BYTES` (memory stays bounded by a
+  few chunks whatever the corpus size).
+- :class:`InlineRunner` builds chunks in this process; :class:`PoolRunner` in ``jobs`` worker
+  processes. A worker writes each chunk straight into a shared-memory slot (pipes are far slower than
+  the kernel here). The parent takes the slots in chunk order: it hashes each one and either hands it
+  back to a worker to ``pwrite`` at its offset in the output file (plain files: the copy into the
+  page cache then runs beside the hashing, on both cores), or compresses it itself. A slot is reused
+  once written, so at most ``2 * jobs`` chunks are in memory.
+- :class:`FileSink` owns the output: a temporary file beside the target, sha256 of the file and of the
+  uncompressed content, optional zstd or gzip, and the rename into place once everything is written.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import io
+import multiprocessing
+import os
+from collections import deque
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from multiprocessing import shared_memory
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+
+from trajprep.corpus.assemble import ChunkAssembler, FileContext
+from trajprep.errors import TrajprepError
+from trajprep.paths import atomic_path
+
+CHUNK_BYTES = 16 << 20          # aim per chunk (a chunk is whole targets)
+SLOT_BYTES = 40 << 20           # one shared-memory slot; a larger chunk overflows through the pipe
+RECORD_BYTES_ESTIMATE = 2048    # a forecast line with 5 pedestrians in metres is ~1.8 kB
+COMPRESSORS: dict[str, str] = {"zstd": ".zst", "gzip": ".gz"}
+ZSTD_LEVEL = 3
+GZIP_LEVEL = 6
+
+
+class ExportError(TrajprepError):
+    """An export could not be completed (bad option, worker failure)."""
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Targets ``start:stop`` of records of type ``kind`` of the file ``key``."""
+
+    key: str
+    kind: str
+    start: int
+    stop: int
+    records: int
+
+
+def plan_chunks(key: str, ctx: FileContext, chunk_bytes: int = CHUNK_BYTES) -> list[Chunk]:
+    """The chunks of one file in file order: every type's targets, cut into ~``chunk_bytes`` pieces."""
+    chunks = []
+    for kind in ctx.variant.tasks:
+        per_target = ctx.records_per_target(kind)
+        step = max(1, chunk_bytes // (per_target * RECORD_BYTES_ESTIMATE))
+        for s in range(0, ctx.num_targets, step):
+            e = min(s + step, ctx.num_targets)
+            chunks.append(Chunk(key, kind, s, e, (e - s) * per_target))
+    return chunks
+
+
+# --------------------------------------------------------------------------- sink
+
+
+class _HashingWriter(io.RawIOBase):
+    """A binary file that hashes what goes through it (the compressed stream of a compressed file)."""
+
+    def __init__(self, handle: io.BufferedWriter) -> None:
+        self._handle = handle
+        self.digest = hashlib.sha256()
+        self.size = 0
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data) -> int:  # type: ignore[override]
+        view = memoryview(data)
+        self.digest.update(view)
+        self._handle.write(view)
+        self.size += view.nbytes
+        return view.nbytes
+
+
+@dataclass(frozen=True)
+class FileStats:
+    bytes: int            # size of the file as written
+    sha256: str           # of the file as written
+    content_bytes: int    # uncompressed
+    content_sha256: str   # of the uncompressed lines
+
+
+class FileSink:
+    """One output file, written atomically (temporary file + rename), hashed, optionally compressed.
+
+    Content goes in either through :meth:`write`, or — plain files only — by someone else writing
+    the bytes at the offset :meth:`absorb` returns (``pwrite`` into :attr:`path`).
+    """
+
+    def __init__(self, target: Path, compress: str | None = None) -> None:
+        if compress is not None and compress not in COMPRESSORS:
+            raise ExportError(f"unknown compression {compress!r}; choose from {', '.join(COMPRESSORS)}")
+        self.target = Path(target)
+        self.compress = compress
+        self._atomic = atomic_path(self.target)
+        self._content = hashlib.sha256()
+        self._content_size = 0
+        self.stats: FileStats | None = None
+
+    @property
+    def plain(self) -> bool:
+        return self.compress is None
+
+    def __enter__(self) -> "FileSink":
+        self.path = self._atomic.__enter__()
+        self._handle = open(self.path, "wb")
+        self._raw = _HashingWriter(self._handle)
+        if self.compress == "zstd":
+            import zstandard
+
+            # single-threaded, so the bytes do not depend on --jobs
+            self._stream = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=False).stream_writer(self._raw, closefd=False)
+        elif self.compress == "gzip":
+            # mtime 0 and no file name: the same input gives the same bytes
+            self._stream = gzip.GzipFile(filename="", mode="wb", fileobj=self._raw, compresslevel=GZIP_LEVEL, mtime=0)
+        else:
+            self._stream = None
+        return self
+
+    def absorb(self, data) -> int:
+        """Hash the next bytes of a plain file that the caller writes itself; returns their offset."""
+        if not self.plain:
+            raise ExportError("only plain files are written by offset")
+        view = memoryview(data)
+        offset = self._content_size
+        self._content.update(view)
+        self._content_size += view.nbytes
+        return offset
+
+    def write(self, data) -> None:
+        """Hash, compress (if asked) and write the next bytes."""
+        view = memoryview(data)
+        if self.plain:
+            offset = self.absorb(view)
+            self._handle.seek(offset)
+            self._handle.write(view)
+            return
+        self._content.update(view)
+        self._content_size += view.nbytes
+        self._stream.write(view)
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        try:
+            if self._stream is not None:
+                self._stream.close()
+            self._handle.close()
+        finally:
+            if exc_type is None:
+                content = (self._content_size, self._content.hexdigest())
+                if self.plain:
+                    size = os.path.getsize(self.path)
+                    if size != self._content_size:
+                        raise ExportError(f"{self.target}: {size} bytes on disk, {self._content_size} produced")
+                    self.stats = FileStats(size, content[1], *content)
+                else:
+                    self.stats = FileStats(self._raw.size, self._raw.digest.hexdigest(), *content)
+            self._atomic.__exit__(exc_type, exc, tb)
+
+
+# --------------------------------------------------------------------------- runners
+
+
+class InlineRunner:
+    """Builds and writes every chunk in this process."""
+
+    def __init__(self, contexts: dict[str, FileContext]) -> None:
+        self._contexts = contexts
+        self._assembler = ChunkAssembler()
+
+    def run(self, chunks: Sequence[Chunk], sink: FileSink) -> Iterator[Chunk]:
+        """Write ``chunks`` into ``sink`` in order, yielding each chunk once written."""
+        for chunk in chunks:
+            sink.write(self._assembler.chunk(self._contexts[chunk.key], chunk.kind, chunk.start, chunk.stop))
+            yield chunk
+
+    def close(self, abort: bool = False) -> None:
+        pass
+
+
+@dataclass
+class _WorkerState:
+    """What a pool worker holds: the files' contexts (inherited at fork), its slots, its assembler."""
+
+    contexts: dict[str, FileContext]
+    slots: list[shared_memory.SharedMemory]
+    assembler: ChunkAssembler
+
+
+# Process-local state of a pool worker, set once by the pool initializer (the multiprocessing
+# idiom; the parent process never sets it).
+_WORKER: list[_WorkerState] = []
+
+
+def _init_worker(contexts: dict[str, FileContext], slot_names: list[str], assembler: ChunkAssembler) -> None:
+    slots = [shared_memory.SharedMemory(name=n) for n in slot_names]
+    _WORKER.append(_WorkerState(contexts, slots, assembler))
+
+
+def _build_chunk(chunk: Chunk, slot: int) -> tuple[int, int, bytes]:
+    """In a worker: write the chunk into shared slot ``slot``; returns (slot, bytes in slot, overflow bytes)."""
+    state = _WORKER[0]
+    assembler = state.assembler
+    pieces = assembler.pieces(state.contexts[chunk.key], chunk.kind, chunk.start, chunk.stop)
+    buffer = np.frombuffer(state.slots[slot].buf, dtype=np.uint8)
+    row, written = assembler.kernel.write_into(pieces, buffer, 0)
+    del buffer  # release the exported buffer before returning
+    overflow = assembler.kernel.to_array(pieces, row).tobytes() if row < pieces.rows else b""
+    return slot, written, overflow
+
+
+def _write_slot(slot: int, size: int, path: str, offset: int) -> int:
+    """In a worker: ``pwrite`` the first ``size`` bytes of a slot at ``offset`` of ``path``."""
+    view = _WORKER[0].slots[slot].buf[:size]
+    try:
+        fd = os.open(path, os.O_WRONLY)
+        try:
+            done = 0
+            while done < size:
+                done += os.pwrite(fd, view[done:], offset + done)
+        finally:
+            os.close(fd)
+    finally:
+        view.release()
+    return slot
+
+
+class PoolRunner:
+    """Builds (and, for plain files, writes) chunks in ``jobs`` forked worker processes."""
+
+    def __init__(self, contexts: dict[str, FileContext], jobs: int, slot_bytes: int = SLOT_BYTES) -> None:
+        if jobs < 2:
+            raise ExportError("PoolRunner needs at least 2 jobs (use InlineRunner)")
+        self._slots = [shared_memory.SharedMemory(create=True, size=slot_bytes) for _ in range(2 * jobs)]
+        assembler = ChunkAssembler()
+        assembler.kernel.warm_up()  # compile once here; the forked workers inherit the machine code
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        self._pool = multiprocessing.get_context(method).Pool(
+            jobs, initializer=_init_worker, initargs=(contexts, [s.name for s in self._slots], assembler)
+        )
+        self._closed = False
+
+    def run(self, chunks: Sequence[Chunk], sink: FileSink) -> Iterator[Chunk]:
+        """Write ``chunks`` into ``sink`` in order, yielding each chunk once it is hashed and handed on."""
+        free = list(range(len(self._slots)))
+        building: deque = deque()
+        writing: deque = deque()
+        todo = iter(chunks)
+
+        def submit() -> None:
+            while free:
+                chunk = next(todo, None)
+                if chunk is None:
+                    return
+                slot = free.pop()
+                building.append((chunk, self._pool.apply_async(_build_chunk, (chunk, slot))))
+
+        def reclaim(block: bool) -> None:
+            while writing and (block or writing[0].ready()):
+                free.append(writing.popleft().get())
+
+        submit()
+        while building:
+            chunk, result = building.popleft()
+            slot, size, overflow = result.get()
+            view = self._slots[slot].buf[:size]
+            try:
+                if sink.plain:
+                    offset = sink.absorb(view)
+                    writing.append(self._pool.apply_async(_write_slot, (slot, size, str(sink.path), offset)))
+                else:
+                    sink.write(view)
+                    free.append(slot)
+            finally:
+                view.release()
+            if overflow:
+                sink.write(overflow)
+            reclaim(block=not free)
+            submit()
+            yield chunk
+        reclaim(block=True)
+
+    def close(self, abort: bool = False) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if abort:
+            self._pool.terminate()
+        else:
+            self._pool.close()
+        self._pool.join()
+        for s in self._slots:
+            s.close()
+            s.unlink()
+
+
+Runner = InlineRunner | PoolRunner
+
+
+def make_runner(contexts: dict[str, FileContext], jobs: int) -> Runner:
+    if jobs < 1:
+        raise ExportError(f"--jobs must be at least 1 (got {jobs})")
+    return InlineRunner(contexts) if jobs == 1 else PoolRunner(contexts, jobs)
+
+
+def output_name(name: str, compress: str | None) -> str:
+    return name + (COMPRESSORS[compress] if compress else "")
