@@ -91,38 +91,36 @@ def run_case(name: str, store: Path, jobs: int, keep: bool) -> dict:
     out = Path(tempfile.mkdtemp(prefix=f"trajprep-bench-{name}-"))
     cmd = [sys.executable, "-m", "trajprep", "export", "--store", str(store), "--out", str(out), "--split", "leave-one-out",
            "--folds", case["folds"], "--phases", case["phases"], "--variants", case["variants"], "--jobs", str(jobs), "--no-progress"]
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    sampler = Sampler(proc.pid)
-    sampler.start()
-    stdout, stderr = proc.communicate()
-    wall = time.perf_counter() - t0
-    sampler.stop.set()
-    sampler.join()
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if proc.returncode != 0:
-        shutil.rmtree(out, ignore_errors=True)
-        raise SystemExit(f"case {name} failed ({proc.returncode}):\n{stdout}\n{stderr}")
-    manifest = json.loads((out / "manifest.json").read_text())
-    files = manifest["files"]
-    result = {
-        "case": name,
-        "command": " ".join(cmd[1:]),
-        "wall_s": round(wall, 2),
-        "records": sum(f["total_records"] for f in files.values()),
-        "bytes": sum(f["bytes"] for f in files.values()),
-        "peak_rss_sum_mb": round(sampler.peak_rss / 1024, 1),
-        "peak_pss_sum_mb": round(sampler.peak_pss / 1024, 1),
-        "max_process_rss_mb": round(usage.ru_maxrss / 1024, 1),
-        "cpu_s": round(usage.ru_utime + usage.ru_stime, 1),
-        "paper": case["paper"],
-        "load_avg_1min": os.getloadavg()[0],
-    }
-    if keep:
-        result["out"] = str(out)
-    else:
-        shutil.rmtree(out)
-    return result
+    try:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        sampler = Sampler(proc.pid)
+        sampler.start()
+        stdout, stderr = proc.communicate()
+        wall = time.perf_counter() - t0
+        sampler.stop.set()
+        sampler.join()
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if proc.returncode != 0:
+            raise SystemExit(f"case {name} failed ({proc.returncode}):\n{stdout}\n{stderr}")
+        files = json.loads((out / "manifest.json").read_text())["files"]
+        return {
+            "case": name,
+            "command": " ".join(cmd[1:]),
+            "wall_s": round(wall, 2),
+            "records": sum(f["total_records"] for f in files.values()),
+            "bytes": sum(f["bytes"] for f in files.values()),
+            "peak_rss_sum_mb": round(sampler.peak_rss / 1024, 1),
+            "peak_pss_sum_mb": round(sampler.peak_pss / 1024, 1),
+            "max_process_rss_mb": round(usage.ru_maxrss / 1024, 1),
+            "cpu_s": round(usage.ru_utime + usage.ru_stime, 1),
+            "paper": case["paper"],
+            "load_avg_1min": os.getloadavg()[0],
+            "out": str(out) if keep else None,
+        }
+    finally:
+        if not keep:
+            shutil.rmtree(out, ignore_errors=True)  # case (b) wrote ~11 GB
 
 
 def main(argv: list[str] | None = None) -> None:

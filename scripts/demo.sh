@@ -13,7 +13,11 @@ FOLD=${TRAJPREP_FOLD:-eth}
 "$T" ingest --out "$OUT/store" eth-ucy
 "$T" caption --store "$OUT/store" --datasets eth-ucy
 "$T" label --store "$OUT/store" --split leave-one-out --folds "$FOLD"
+# The two files the paper's trainer reads (train: all six tasks, 200x augmented; val: forecast),
+# plus the test files for evaluation. Every fold and variant: drop --folds/--phases/--variants.
 "$T" export --store "$OUT/store" --out "$OUT/corpus" --split leave-one-out --folds "$FOLD" \
-  --phases train,val,test --variants meter-multimodal,meter --jobs 2
+  --phases train --variants meter-multimodal --jobs 2
+"$T" export --store "$OUT/store" --out "$OUT/corpus" --split leave-one-out --folds "$FOLD" \
+  --phases val,test --variants meter,meter-multimodal --jobs 2
 "$T" tokenizer train --corpus "$OUT/corpus" --fold "$FOLD" --model bpe --vocab-size 1224 --out "$OUT/tokenizer"
 echo "done: $OUT/corpus, $OUT/tokenizer"

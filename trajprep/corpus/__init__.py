@@ -1,0 +1,13 @@
+"""The LMTraj question-answering corpus: records, the byte assembler and the streaming exporter.
+
+- :mod:`trajprep.corpus.variants` — the eight file variants and their names;
+- :mod:`trajprep.corpus.inputs` — a fold/phase's windows, prompt sets, scenes and coordinates;
+- :mod:`trajprep.corpus.augment` — pixel conversion, flip centres, the 200 train augmentations;
+- :mod:`trajprep.corpus.reference` — the records as Python objects, step by step (the slow oracle);
+- :mod:`trajprep.corpus.numfmt`, :mod:`~trajprep.corpus.assemble`, :mod:`~trajprep.corpus.kernel` —
+  the same bytes without record objects (vectorised formatting, piece pools, one compiled loop);
+- :mod:`trajprep.corpus.writer` — chunks, worker processes, atomic hashed/compressed files;
+- :mod:`trajprep.corpus.export` — folds x phases x variants, manifest, resume, dataset card.
+
+See ``docs/export.md``.
+"""

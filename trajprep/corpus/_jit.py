@@ -55,7 +55,7 @@ def write_rows(data1, start1, length1, data2, start2, length2, pattern, offset, 
             o = np.int64(offset[i, c])
             e = np.int64(empty) if o < 0 else np.int64(pattern[a, c]) + o
             if e < n1:
-                s = start1[e]
+                s = np.int64(start1[e])
                 n = np.int64(length1[e])
                 k = 0
                 while k < n:
@@ -63,7 +63,7 @@ def write_rows(data1, start1, length1, data2, start2, length2, pattern, offset, 
                     k += 8
             else:
                 e -= n1
-                s = start2[e]
+                s = np.int64(start2[e])
                 n = np.int64(length2[e])
                 k = 0
                 while k < n:

@@ -31,7 +31,7 @@ import numpy as np
 from trajprep import prompts
 from trajprep.corpus.augment import Augmentations, augmentations
 from trajprep.corpus.inputs import Coordinates, PhaseInput
-from trajprep.corpus.kernel import PieceKernel, PiecePool, Pieces, PoolData
+from trajprep.corpus.kernel import SLACK, PieceKernel, PiecePool, Pieces, PoolData
 from trajprep.corpus.numfmt import ByteColumn, NumberFormatter
 from trajprep.corpus.variants import Variant
 from trajprep.errors import TrajprepError
@@ -143,22 +143,6 @@ def coordinate_values(base: np.ndarray, centre: np.ndarray, shifts: np.ndarray |
     return out
 
 
-def _with_punctuation(col: ByteColumn, before: bytes, after: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rows ``before + number + after`` (data, start, length), built by placing bytes around each text."""
-    n, w = col.data.shape
-    b, a = len(before), len(after)
-    width = b + w + a
-    data = np.zeros((n, width), dtype=np.uint8)
-    data[:, b : b + w] = col.data
-    rows = np.arange(n) * width
-    for i, ch in enumerate(before):
-        data.ravel()[rows + col.start + i] = ch
-    end = b + col.start + col.length
-    for i, ch in enumerate(after):
-        data.ravel()[rows + end + i] = ch
-    return data, col.start, col.length + b + a
-
-
 @dataclass(frozen=True)
 class _CoordPieces:
     """Piece ids of every value of a chunk as the first / second coordinate of a point."""
@@ -168,11 +152,30 @@ class _CoordPieces:
     last: int     # v + close (a trajectory's last point)
 
 
-def _add_coordinates(pool: PiecePool, col: ByteColumn, open_: bytes, close: bytes) -> _CoordPieces:
-    first = pool.add_rows(*_with_punctuation(col, open_, prompts.COORD_SEPARATOR.encode()))
-    second = pool.add_rows(*_with_punctuation(col, b"", close + prompts.TRAJ_SEPARATOR.encode()))
-    last = pool.add_views(second, -len(prompts.TRAJ_SEPARATOR))
-    return _CoordPieces(first, second, last)
+def _coordinate_pool(text: ByteColumn, js: ByteColumn, n: int) -> tuple[PoolData, _CoordPieces, _CoordPieces]:
+    """One pool of the empty piece, then per format the first / second / last forms of ``n`` values.
+
+    ``text`` and ``js`` hold 2n rows each (first forms, then second forms); the last forms are the
+    second forms without their trailing separator (same bytes, shorter).
+    """
+    sep = len(prompts.TRAJ_SEPARATOR)
+    blocks = [text.data.ravel(), js.data.ravel(), np.zeros(SLACK, dtype=np.uint8)]
+    if text.data.size + js.data.size >= 1 << 31:
+        raise ValueError("a chunk's coordinate pool must stay below 2 GiB")
+    starts = [np.zeros(1, dtype=np.int32)]
+    lengths = [np.zeros(1, dtype=np.int32)]
+    ids = []
+    offset = 0
+    for col in (text, js):
+        absolute = (offset + np.arange(2 * n, dtype=np.int64) * col.width + col.start).astype(np.int32)
+        length = col.length.astype(np.int32)
+        first_id = 1 + sum(s.shape[0] for s in starts[1:])
+        ids.append(_CoordPieces(first_id, first_id + n, first_id + 2 * n))
+        starts += [absolute, absolute[n:]]
+        lengths += [length, length[n:] - sep]
+        offset += col.data.size
+    pool = PoolData(np.concatenate(blocks), np.concatenate(starts), np.concatenate(lengths))
+    return pool, ids[0], ids[1]
 
 
 @dataclass(frozen=True)
@@ -190,7 +193,7 @@ class _Coordinates:
 
 # Formatted coordinates kept between chunks without augmentation: a file's record types after the
 # forecast (and a val/test file's forecast) cover the same targets in the same chunks.
-COORDINATE_CACHE_BYTES = 64 << 20
+COORDINATE_CACHE_BYTES = 48 << 20   # per worker process (bounds the tree's memory)
 
 
 @dataclass
@@ -199,12 +202,8 @@ class ChunkAssembler:
 
     numbers: NumberFormatter = field(default_factory=NumberFormatter)
     kernel: PieceKernel = field(default_factory=PieceKernel)
+    cache_bytes: int = COORDINATE_CACHE_BYTES
     _cache: dict = field(default_factory=dict, repr=False)
-
-    def _format(self, values: np.ndarray, units: str, json_style: bool) -> ByteColumn:
-        if units == "pixel":
-            return self.numbers.integer(values)
-        return self.numbers.json6(values) if json_style else self.numbers.fixed2(values)
 
     def chunk(self, ctx: FileContext, kind: str, start: int, stop: int) -> np.ndarray:
         """(bytes,) uint8: the lines of type ``kind`` for targets ``start:stop``."""
@@ -213,7 +212,6 @@ class ChunkAssembler:
     def _coordinates(self, ctx: FileContext, start: int, stop: int, aug: Augmentations, shifted: bool) -> _Coordinates:
         key = (id(ctx), start, stop, aug.count, shifted)
         if key in self._cache:
-            self._cache[key] = self._cache.pop(key)  # most recent last
             return self._cache[key]
         if shifted and aug.count == 1 and not np.any(aug.shift):
             # a shift by (0, 0) changes nothing but -0.0: reuse the unshifted coordinates unless one occurs
@@ -226,25 +224,31 @@ class ChunkAssembler:
         peds, local = np.unique(np.where(present, members, members[:, :1]), return_inverse=True)
         shifts, flips = np.unique(aug.shift), np.unique(aug.flip)
         values = coordinate_values(ctx.traj[peds], ctx.flip_centre[peds], shifts if shifted else None, flips).ravel()
-        units = ctx.variant.units
-        pool = PiecePool()
-        empty = pool.add(b"")
-        text = _add_coordinates(pool, self._format(values, units, False), prompts.COORD_PREFIX.encode(), prompts.COORD_SUFFIX.encode())
-        js = _add_coordinates(pool, self._format(values, units, True), b"[", b"]")
-        coords = _Coordinates(ctx, peds, local.reshape(members.shape), pool.freeze(), empty, text, js)
-        if aug.count == 1 and coords.pool.nbytes <= COORDINATE_CACHE_BYTES // 2:
-            self._cache[key] = coords
-            while sum(c.pool.nbytes for c in self._cache.values()) > COORDINATE_CACHE_BYTES:
-                self._cache.pop(next(iter(self._cache)))
+        pixel = ctx.variant.units == "pixel"
+        sep = prompts.COORD_SEPARATOR.encode()
+        tail = prompts.TRAJ_SEPARATOR.encode()
+        text = self.numbers.format(values, "int" if pixel else "fixed2", ((prompts.COORD_PREFIX.encode(), sep), (b"", prompts.COORD_SUFFIX.encode() + tail)))
+        js = self.numbers.format(values, "int" if pixel else "json6", ((b"[", b", "), (b"", b"]" + b", ")))
+        pool, text_ids, json_ids = _coordinate_pool(text, js, values.size)
+        coords = _Coordinates(ctx, peds, local.reshape(members.shape), pool, 0, text_ids, json_ids)
+        if aug.count == 1:
+            # The six record types visit the same chunks in turn: keep the first ones that fit
+            # (evicting would miss every time on that cyclic pattern); forget other files' chunks.
+            for other in [k for k in self._cache if k[0] != key[0]]:
+                del self._cache[other]
+            if sum(c.pool.nbytes for c in self._cache.values()) + coords.pool.nbytes <= self.cache_bytes:
+                self._cache[key] = coords
         return coords
 
     def pieces(self, ctx: FileContext, kind: str, start: int, stop: int) -> Pieces:
         """The pieces of the lines of type ``kind`` for targets ``start:stop`` (ids continue the file's count)."""
+        if not 0 <= start <= stop <= ctx.num_targets:
+            raise ValueError(f"targets {start}:{stop} outside 0:{ctx.num_targets}")
         aug = ctx.augmentations if kind == "forecast" else augmentations(False)
         A = aug.count
         obs_len, pred_len = ctx.obs_len, ctx.pred_len
         T = obs_len + pred_len
-        n_t = max(stop - start, 0)
+        n_t = stop - start
         size = ctx.size[start:stop]
         M = ctx.members.shape[1]
         present = np.arange(M)[None, :] < size[:, None]           # (n_t, M)

@@ -32,9 +32,9 @@ from trajprep.corpus.inputs import SceneInfo, load_phase, store_captions
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.writer import Chunk, ExportError, FileSink, Runner, make_runner, output_name, plan_chunks
 from trajprep.errors import SplitError
-from trajprep.paths import write_text_atomic
+from trajprep.paths import sha256_file, write_text_atomic
 from trajprep.splits import SplitPart, get_split
-from trajprep.store import TrackStore
+from trajprep.store import TrackStore, dataset_file
 from trajprep.windows import WindowOptions
 
 MANIFEST = "manifest.json"
@@ -170,13 +170,20 @@ class Exporter:
         self.options = options
         self.captions = captions
         self.manifest = read_manifest(self.out)
+        self._track_hashes: dict[str, str] = {}
 
     # ------------------------------------------------------------------ keys
 
     def _store_inputs(self, parts: Sequence[SplitPart]) -> dict:
+        """What the store holds for the datasets read: their input files, options and track table (sha256)."""
         datasets = sorted({p.dataset for p in parts})
         meta = self.store.manifest["datasets"]
-        return {d: {"inputs": meta[d].get("inputs"), "options": meta[d].get("options")} for d in datasets}
+        out = {}
+        for d in datasets:
+            if d not in self._track_hashes:
+                self._track_hashes[d] = sha256_file(self.store.root / dataset_file(d))
+            out[d] = {"inputs": meta[d].get("inputs"), "options": meta[d].get("options"), "tracks": self._track_hashes[d]}
+        return out
 
     def _key(self, spec: PhaseSpec, variant: Variant, caption_texts: Sequence[str] | None) -> str:
         return _sha(
@@ -218,13 +225,13 @@ class Exporter:
         names = {v: output_name(v.filename(spec.fold, spec.phase), self.options.compress) for v in variants}
         keys = {v: self._key(spec, v, caption_texts if v in needs_caption else None) for v in variants}
         todo = [v for v in variants if not self._done(names[v], keys[v])]
-        results = []
+        results: dict[Variant, FileResult] = {}
         for v in variants:
             if v not in todo:
                 entry = self.manifest["files"][names[v]]
-                results.append(FileResult(names[v], True, entry["total_records"], entry["bytes"], 0.0))
+                results[v] = FileResult(names[v], True, entry["total_records"], entry["bytes"], 0.0)
         if not todo:
-            return results
+            return [results[v] for v in variants]
         phase = load_phase(self.store, spec.parts, train=spec.train, options=self.options.window)
         if phase.num_targets == 0:
             raise ExportError(f"{spec.fold} {spec.phase}: no window has {self.options.window.min_peds} pedestrians present for {self.options.window.seq_len} steps")
@@ -234,19 +241,19 @@ class Exporter:
 
             labels = compute_labels(phase.windows, phase.prompts, self.options.profile)
         contexts = {v.name: file_context(phase, v, caption_texts, labels) for v in todo}
-        plans = {v: plan_chunks(v.name, contexts[v.name]) for v in todo}
-        progress.add_total(sum(c.records for v in todo for c in plans[v]))
         # Worker processes pay off for the 200x train files; a val/test file is built faster in-process,
         # where its six record types reuse the same formatted coordinates.
         runner = make_runner(contexts, self.options.jobs if spec.train else 1)
+        plans = {v: plan_chunks(v.name, contexts[v.name], runner.chunk_bytes) for v in todo}
+        progress.add_total(sum(c.records for v in todo for c in plans[v]))
         ok = False
         try:
             for v in todo:
-                results.append(self._write_file(spec, v, names[v], keys[v], contexts[v.name], plans[v], runner, progress))
+                results[v] = self._write_file(spec, v, names[v], keys[v], contexts[v.name], plans[v], runner, progress)
             ok = True
         finally:
             runner.close(abort=not ok)
-        return results
+        return [results[v] for v in variants]
 
     def _write_file(
         self, spec: PhaseSpec, variant: Variant, name: str, key: str, ctx: FileContext, chunks: list[Chunk], runner: Runner, progress: Progress

@@ -8,7 +8,7 @@ type the paper formats: float32 metres, or int32 quarter-resolution pixels.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -128,9 +128,6 @@ def load_phase(
         scenes=tuple(scenes),
         train=train,
     )
-
-
-CaptionLookup = Callable[[TrackStore, Sequence[SceneInfo]], list[str]]
 
 
 def store_captions(store: TrackStore, scenes: Sequence[SceneInfo]) -> list[str]:

@@ -29,7 +29,7 @@ class PoolData:
     """A frozen piece pool: piece ``e`` is ``data[start[e] : start[e] + length[e]]``."""
 
     data: np.ndarray    # (B + SLACK,) uint8
-    start: np.ndarray   # (E,) int64
+    start: np.ndarray   # (E,) int32 (pools stay below 2 GiB)
     length: np.ndarray  # (E,) int32
 
     @property
@@ -176,7 +176,7 @@ class PiecePool:
         if block is not None:
             self._blocks.append(block)
             self._size += block.shape[0]
-        self._starts.append(starts.astype(np.int64, copy=False))
+        self._starts.append(starts.astype(np.int32, copy=False))
         self._lengths.append(lengths.astype(np.int32, copy=False))
         first = self.count
         self._count += int(starts.shape[0])
@@ -209,7 +209,9 @@ class PiecePool:
         raise ValueError(f"no block of pieces starts at id {first}")
 
     def freeze(self) -> PoolData:
+        if self._size >= 1 << 31:
+            raise ValueError("a piece pool must stay below 2 GiB")
         data = np.concatenate(self._blocks + [np.zeros(SLACK, dtype=np.uint8)])
-        start = np.concatenate(self._starts) if self._starts else np.zeros(0, dtype=np.int64)
+        start = np.concatenate(self._starts) if self._starts else np.zeros(0, dtype=np.int32)
         length = np.concatenate(self._lengths) if self._lengths else np.zeros(0, dtype=np.int32)
         return PoolData(data, start, length)

@@ -124,14 +124,6 @@ def _scaled(values: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray, 
     return neg, scaled, unsure | big
 
 
-def _join(ints: ByteColumn, fracs: ByteColumn | None) -> ByteColumn:
-    """Integer part right-aligned, then the fraction left-aligned: one contiguous text per row."""
-    if fracs is None:
-        return ints
-    data = np.concatenate([ints.data, fracs.data], axis=1)
-    return ByteColumn(data, ints.start, ints.length + fracs.length.astype(np.int64))
-
-
 def _patch(column: ByteColumn, where: np.ndarray, texts: list[str]) -> ByteColumn:
     """Replace the rows ``where`` by ``texts`` (right-aligned; the table widens if needed)."""
     if where.size == 0:
@@ -148,36 +140,115 @@ def _patch(column: ByteColumn, where: np.ndarray, texts: list[str]) -> ByteColum
     return ByteColumn(data, start, length)
 
 
+def _with_prefix(col: ByteColumn, prefix: bytes) -> ByteColumn:
+    """``prefix`` written just before each (right-aligned) text."""
+    if not prefix:
+        return col
+    n, w = col.data.shape
+    p = len(prefix)
+    data = np.zeros((n, w + p), dtype=np.uint8)
+    data[:, p:] = col.data
+    flat = data.ravel()
+    rows = np.arange(n) * (w + p)
+    for j, ch in enumerate(prefix):
+        flat[rows + col.start + j] = ch
+    return ByteColumn(data, col.start, col.length + p)
+
+
+def _with_suffix(col: ByteColumn, suffix: bytes) -> ByteColumn:
+    """``suffix`` written just after each text (right after ``start + length``)."""
+    if not suffix:
+        return col
+    n, w = col.data.shape
+    data = np.zeros((n, w + len(suffix)), dtype=np.uint8)
+    data[:, :w] = col.data
+    flat = data.ravel()
+    ends = np.arange(n) * data.shape[1] + col.start + col.length
+    for j, ch in enumerate(suffix):
+        flat[ends + j] = ch
+    return ByteColumn(data, col.start, col.length + len(suffix))
+
+
+STYLES: tuple[str, ...] = ("fixed2", "json6", "int")
+Affixes = tuple[tuple[bytes, bytes], ...]
+
+
 @dataclass
 class NumberFormatter:
     """Formats arrays of numbers as the corpus writes them; keeps its fraction tables between calls."""
 
-    _fractions: dict[tuple[int, bool], ByteColumn] = field(default_factory=dict, repr=False)
+    _fractions: dict[tuple[int, bool, bytes], ByteColumn] = field(default_factory=dict, repr=False)
 
-    def _fraction(self, places: int, trim: bool) -> ByteColumn:
-        key = (places, trim)
+    def _fraction(self, places: int, trim: bool, suffix: bytes = b"") -> ByteColumn:
+        """``.ddd<suffix>`` for every ``places``-digit fraction (built once per formatter)."""
+        key = (places, trim, suffix)
         if key not in self._fractions:
-            table = _fraction_table(places, trim)
-            # kept for the formatter's life: small integer types (the 6-place table has 10**6 rows)
+            table = _with_suffix(_fraction_table(places, trim), suffix)
+            # small integer types: the 6-place tables have 10**6 rows
             self._fractions[key] = ByteColumn(table.data, table.start.astype(np.uint8), table.length.astype(np.uint8))
         return self._fractions[key]
 
-    def _signed(self, neg: np.ndarray, magnitude: np.ndarray) -> ByteColumn:
-        top = int(magnitude.max()) if magnitude.size else 0
-        # a table pays off when it is not much larger than the input (coordinates: a few hundred rows)
-        if top > min(_INT_TABLE_LIMIT, 4 * magnitude.size + 4096):
-            return _signed_ints(magnitude, neg)
-        table = _int_table(top)
-        row = neg * (top + 1) + magnitude
-        return ByteColumn(table.data[row], table.start[row], table.length[row])
+    def format(self, values: np.ndarray, style: str, affixes: Affixes = ((b"", b""),)) -> ByteColumn:
+        """``prefix + text + suffix`` of each value, one block of ``len(values)`` rows per affix pair.
 
-    def _decimal(self, values: np.ndarray, places: int, trim: bool) -> tuple[ByteColumn, np.ndarray]:
-        neg, scaled, unsure = _scaled(values, places)
-        scale = 10**places
-        fracs = self._fraction(places, trim)
-        f = scaled % scale
-        column = _join(self._signed(neg, scaled // scale), ByteColumn(fracs.data[f], fracs.start[f], fracs.length[f]))
-        return column, unsure
+        ``style``: ``fixed2`` (``"{:.2f}"``), ``json6`` (``json.dumps(round(v, 6))``) or ``int``
+        (``str``). Each row is the signed integer part with the prefix, right-aligned, then the
+        fraction with the suffix, left-aligned (two table lookups); values Python must format itself
+        (near-ties, exponent notation, huge values) are patched in afterwards.
+
+        >>> NumberFormatter().format(np.array([1.5, -0.004]), "fixed2", ((b"(", b", "), (b"", b")"))).texts()
+        ['(1.50, ', '(-0.00, ', '1.50)', '-0.00)']
+        """
+        if style not in STYLES:
+            raise ValueError(f"unknown number style {style!r}")
+        n = int(np.size(values))
+        if style == "int":
+            v = np.asarray(values).ravel().astype(np.int64)
+            neg, magnitude, frac, python = v < 0, np.abs(v), None, np.zeros(n, dtype=bool)
+        else:
+            x = np.asarray(values, dtype=np.float64).ravel()
+            places = 2 if style == "fixed2" else 6
+            neg, scaled, python = _scaled(x, places)
+            magnitude, frac = scaled // 10**places, scaled % 10**places
+            if style == "json6":
+                # repr switches to exponent notation below 1e-4 (a non-zero result under 100 millionths)
+                python = python | ((scaled > 0) & (scaled < 100))
+        top = int(magnitude.max()) if n else 0
+        # an integer-part table pays off when it is not much larger than the input
+        table = _int_table(top) if top <= min(_INT_TABLE_LIMIT, 4 * n + 4096) else None
+        row = neg * (top + 1) + magnitude if table is not None else None
+        parts: list[tuple[ByteColumn, ByteColumn | None]] = []
+        for prefix, suffix in affixes:
+            ints = _with_prefix(_signed_ints(magnitude, neg) if table is None else table, prefix)
+            if frac is None:
+                ints = _with_suffix(ints, suffix)
+            parts.append((ints, self._fraction(places, style == "json6", suffix) if frac is not None else None))
+        # integer parts right-aligned at one column, fractions left-aligned from it; rows are copied
+        # as whole void items (one memcpy each) straight into place
+        wi = max(i.width for i, _ in parts)
+        wf = max((f.width for _, f in parts if f is not None), default=0)
+        data = np.zeros((n * len(parts), wi + wf), dtype=np.uint8)
+        start = np.empty(n * len(parts), dtype=np.int64)
+        length = np.empty(n * len(parts), dtype=np.int64)
+        for k, (ints, fracs) in enumerate(parts):
+            rows = slice(k * n, (k + 1) * n)
+            lo = wi - ints.width
+            if row is None:
+                data[rows, lo:wi] = ints.data
+                start[rows], length[rows] = ints.start + lo, ints.length
+            else:
+                _take_rows(ints.data, row, data[rows, lo:wi])
+                start[rows], length[rows] = ints.start[row] + lo, ints.length[row]
+            if fracs is not None:
+                _take_rows(fracs.data, frac, data[rows, wi : wi + fracs.width])
+                length[rows] += fracs.length[frac]
+        column = ByteColumn(data, start, length)
+        where = np.flatnonzero(python)
+        if where.size:
+            texts = [_python_text(float(x[i]), style) for i in where.tolist()]
+            rows = np.concatenate([where + k * n for k in range(len(affixes))])
+            column = _patch(column, rows, [p.decode() + t + s.decode() for p, s in affixes for t in texts])
+        return column
 
     def fixed2(self, values: np.ndarray) -> ByteColumn:
         """``"{:.2f}".format(v)`` of each value (float32 values through their exact double).
@@ -185,10 +256,7 @@ class NumberFormatter:
         >>> NumberFormatter().fixed2(np.array([1.005, -0.001, 2.675, 0.125, 10.3125])).texts()
         ['1.00', '-0.00', '2.67', '0.12', '10.31']
         """
-        x = np.asarray(values, dtype=np.float64).ravel()
-        column, unsure = self._decimal(x, 2, trim=False)
-        where = np.flatnonzero(unsure)
-        return _patch(column, where, [format(float(x[i]), ".2f") for i in where.tolist()])
+        return self.format(values, "fixed2")
 
     def json6(self, values: np.ndarray) -> ByteColumn:
         """``json.dumps(round(float(v), 6))`` of each value.
@@ -196,13 +264,7 @@ class NumberFormatter:
         >>> NumberFormatter().json6(np.array([10.3100004196167, 2.0, -1e-7, 0.0078125, 1.2e-05, -3.25])).texts()
         ['10.31', '2.0', '-0.0', '0.007812', '1.2e-05', '-3.25']
         """
-        x = np.asarray(values, dtype=np.float64).ravel()
-        column, unsure = self._decimal(x, 6, trim=True)
-        _, scaled, _ = _scaled(x, 6)
-        # repr switches to exponent notation below 1e-4 (a non-zero result under 100 millionths)
-        tiny = (scaled > 0) & (scaled < 100)
-        where = np.flatnonzero(unsure | tiny)
-        return _patch(column, where, [repr(round(float(x[i]), 6)) for i in where.tolist()])
+        return self.format(values, "json6")
 
     def integer(self, values: np.ndarray) -> ByteColumn:
         """``str(int(v))`` of each integer value.
@@ -210,8 +272,20 @@ class NumberFormatter:
         >>> NumberFormatter().integer(np.array([0, -7, 1234], dtype=np.int32)).texts()
         ['0', '-7', '1234']
         """
-        v = np.asarray(values).ravel().astype(np.int64)
-        return self._signed(v < 0, np.abs(v))
+        return self.format(values, "int")
+
+
+def _take_rows(table: np.ndarray, index: np.ndarray, out: np.ndarray) -> None:
+    """``out[:] = table[index]`` for (R, W) uint8 tables, each row one void item."""
+    w = table.shape[1]
+    if w == 0:
+        return
+    items = np.ascontiguousarray(table).view(f"V{w}").ravel()
+    out.view(f"V{w}")[:, 0] = items[index]
+
+
+def _python_text(v: float, style: str) -> str:
+    return format(v, ".2f") if style == "fixed2" else repr(round(v, 6))
 
 
 def fixed_decimal(values: np.ndarray) -> ByteColumn:

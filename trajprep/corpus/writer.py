@@ -32,7 +32,9 @@ from trajprep.corpus.assemble import ChunkAssembler, FileContext
 from trajprep.errors import TrajprepError
 from trajprep.paths import atomic_path
 
-CHUNK_BYTES = 16 << 20          # aim per chunk (a chunk is whole targets)
+CHUNK_BYTES = 16 << 20          # aim per chunk in a worker (a chunk is whole targets)
+INLINE_CHUNK_BYTES = 64 << 20   # in-process: fewer, larger chunks (val/test record types share them)
+INLINE_CACHE_BYTES = 192 << 20
 SLOT_BYTES = 40 << 20           # one shared-memory slot; a larger chunk overflows through the pipe
 RECORD_BYTES_ESTIMATE = 2048    # a forecast line with 5 pedestrians in metres is ~1.8 kB
 COMPRESSORS: dict[str, str] = {"zstd": ".zst", "gzip": ".gz"}
@@ -180,9 +182,11 @@ class FileSink:
 class InlineRunner:
     """Builds and writes every chunk in this process."""
 
+    chunk_bytes = INLINE_CHUNK_BYTES
+
     def __init__(self, contexts: dict[str, FileContext]) -> None:
         self._contexts = contexts
-        self._assembler = ChunkAssembler()
+        self._assembler = ChunkAssembler(cache_bytes=INLINE_CACHE_BYTES)
 
     def run(self, chunks: Sequence[Chunk], sink: FileSink) -> Iterator[Chunk]:
         """Write ``chunks`` into ``sink`` in order, yielding each chunk once written."""
@@ -243,6 +247,8 @@ def _write_slot(slot: int, size: int, path: str, offset: int) -> int:
 
 class PoolRunner:
     """Builds (and, for plain files, writes) chunks in ``jobs`` forked worker processes."""
+
+    chunk_bytes = CHUNK_BYTES  # a chunk must fit its shared-memory slot
 
     def __init__(self, contexts: dict[str, FileContext], jobs: int, slot_bytes: int = SLOT_BYTES) -> None:
         if jobs < 2:
