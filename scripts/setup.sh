@@ -14,5 +14,5 @@ fi
 # A bare `torch` in a fresh venv pulls a ~5 GB CUDA build; the pinned CPU wheel comes first.
 "$VENV/bin/python" -m pip install -q "torch==2.13.0" 2>&1 | grep -v "is ignored" || true
 "$VENV/bin/python" -m pip install -q -e ".[test]" 2>&1 | grep -v "is ignored" || true
-"$VENV/bin/python" -c "import trajprep, torch, pytest, numba"
+"$VENV/bin/python" -c "import trajprep, torch, pytest, llvmlite"
 echo "$want" > "$STAMP"

@@ -131,7 +131,7 @@ def assembled(phase: PhaseInput, variant: Variant, labels, chunk: int) -> bytes:
     )
 
 
-@pytest.mark.parametrize("jit", [True, False], ids=["numba", "join"])
+@pytest.mark.parametrize("jit", [True, False], ids=["llvm", "join"])
 @pytest.mark.parametrize("seed", [1, 2])
 def test_assembled_lines_equal_json_dumps_of_the_records(seed: int, jit: bool, monkeypatch: pytest.MonkeyPatch) -> None:
     """Every variant, val/test phase: the byte assembler writes json.dumps(round_floats(record)) exactly."""

@@ -10,7 +10,7 @@ import click
 from trajprep import __version__
 from trajprep.errors import TrajprepError
 
-# module in trajprep.commands -> name of the click command (or group) object it defines
+# command name = module in trajprep.commands -> name of the click command (or group) object it defines
 COMMANDS: dict[str, str] = {
     "eval": "eval_group",
     "stats": "stats",
@@ -23,17 +23,26 @@ COMMANDS: dict[str, str] = {
 }
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class LazyGroup(click.Group):
+    """Imports a command's module only when that command runs (``trajprep export`` does not pay
+    for the imports of ``eval``, ``caption``, …); ``--help`` imports them all to list them."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        if name not in COMMANDS:
+            return None
+        return getattr(importlib.import_module(f"trajprep.commands.{name}"), COMMANDS[name])
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="trajprep")
 def cli() -> None:
     """Turn pedestrian-trajectory datasets into the LMTraj question-answering corpus.
 
     Pipeline: ingest -> caption -> label -> export -> tokenizer train (-> eval, plot, stats).
     """
-
-
-for _module, _attr in COMMANDS.items():
-    cli.add_command(getattr(importlib.import_module(f"trajprep.commands.{_module}"), _attr))
 
 
 def main(argv: list[str] | None = None) -> None:

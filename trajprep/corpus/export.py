@@ -15,6 +15,7 @@ stopped.
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import json
 import platform
 import time
@@ -133,12 +134,11 @@ def _sha(obj: object) -> str:
 
 def versions() -> dict[str, str]:
     out = {"trajprep": __version__, "python": platform.python_version(), "numpy": np.__version__}
+    # the installed version, without importing llvmlite (the piece loop imports it only when used)
     try:
-        import numba
-
-        out["numba"] = numba.__version__
-    except ImportError:
-        out["numba"] = "none"
+        out["llvmlite"] = importlib.metadata.version("llvmlite")
+    except importlib.metadata.PackageNotFoundError:
+        out["llvmlite"] = "none"
     return out
 
 

@@ -2,9 +2,10 @@
 
 A record line is a sequence of pieces (template text, a formatted number with its punctuation, a
 header); :class:`Pieces` holds a pool of them and, per record, the piece ids in line order. Writing
-copies ``pool[start[e] : start[e] + length[e]]`` for every id ``e``, row by row. With numba (a
-dependency) this is :mod:`trajprep.corpus._jit`, a loop of unaligned 8-byte copies; without it (or with
-``TRAJPREP_NO_JIT=1``) the same bytes come from ``bytes.join``, several times slower.
+copies ``pool[start[e] : start[e] + length[e]]`` for every id ``e``, row by row. With llvmlite (numba's
+code generator, a dependency) this is :mod:`trajprep.corpus._jit`, a loop of unaligned 8-byte copies
+JIT-compiled from LLVM IR; without it (or with ``TRAJPREP_NO_JIT=1``) the same bytes come from
+``bytes.join``, several times slower.
 """
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ class PieceKernel:
             if not jit_disabled():
                 try:
                     from trajprep.corpus import _jit
-                except ImportError:  # numba missing: the bytes.join path gives the same bytes
+                except ImportError:  # llvmlite missing: the bytes.join path gives the same bytes
                     self._jit = None
                 else:
                     self._jit = _jit.write_rows
@@ -103,7 +104,7 @@ class PieceKernel:
         return self._load() is not None
 
     def warm_up(self) -> None:
-        """Compile (or load the cached machine code) now, e.g. before forking workers."""
+        """Compile now, e.g. before forking workers (they inherit the machine code)."""
         first = PiecePool()
         first.add_bytes([b"", b"a"])
         second = PiecePool(first.count)

@@ -90,20 +90,25 @@ def _int_table(limit: int) -> ByteColumn:
 
 def _fraction_table(places: int, trim: bool) -> ByteColumn:
     """``.ddd`` for every ``places``-digit fraction, left-aligned; ``trim`` drops trailing zeros (keeping one digit)."""
-    frac = np.arange(10**places, dtype=np.int64)
-    digits = np.full(frac.shape, places, dtype=np.int64)
-    if trim:
-        rest = frac.copy()
-        for _ in range(places - 1):
-            strip = (rest % 10 == 0) & (digits > 1)
-            digits -= strip
-            rest = np.where(strip, rest // 10, rest)
-    data = np.zeros((frac.size, places + 1), dtype=np.uint8)
+    count = 10**places
+    # digit q of every fraction in order is arange(10) with each digit repeated 10**(places-1-q)
+    # times, tiled: no integer division over the 10**places rows (the 6-place tables have 10**6)
+    digit = np.empty((count, places), dtype=np.uint8)
+    for q in range(places):
+        digit[:, q] = np.tile(np.repeat(np.arange(10, dtype=np.uint8), 10 ** (places - 1 - q)), 10**q)
+    if trim and places > 1:
+        # keep up to the last non-zero digit, at least one
+        # (uint8 throughout: the temporaries of the 10**6-row tables stay small)
+        nonzero = digit != 0
+        digits = np.uint8(places) - np.argmax(nonzero[:, ::-1], axis=1).astype(np.uint8)
+        digits[~nonzero.any(axis=1)] = 1
+    else:
+        digits = np.full(count, places, dtype=np.uint8)
+    data = np.zeros((count, places + 1), dtype=np.uint8)
     data[:, 0] = DOT
     for q in range(places):
-        d = (frac // _POW10[places - 1 - q]) % 10
-        data[:, 1 + q] = np.where(q < digits, d + ASCII_ZERO, 0)
-    return ByteColumn(data, np.zeros(frac.size, dtype=np.int64), digits + 1)
+        data[:, 1 + q] = np.where(q < digits, digit[:, q] + ASCII_ZERO, 0)
+    return ByteColumn(data, np.zeros(count, dtype=np.int64), digits.astype(np.int64) + 1)
 
 
 def _scaled(values: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -21,6 +21,7 @@ import multiprocessing
 import os
 from collections import deque
 from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import shared_memory
 from pathlib import Path
@@ -29,11 +30,12 @@ from types import TracebackType
 import numpy as np
 
 from trajprep.corpus.assemble import ChunkAssembler, FileContext
+from trajprep.corpus.kernel import Pieces
 from trajprep.errors import TrajprepError
 from trajprep.paths import atomic_path
 
 CHUNK_BYTES = 16 << 20          # aim per chunk in a worker (a chunk is whole targets)
-INLINE_CHUNK_BYTES = 64 << 20   # in-process: fewer, larger chunks (val/test record types share them)
+INLINE_CHUNK_BYTES = 16 << 20   # in-process: small enough that building and writing overlap (see InlineRunner)
 INLINE_CACHE_BYTES = 192 << 20
 SLOT_BYTES = 40 << 20           # one shared-memory slot; a larger chunk overflows through the pipe
 RECORD_BYTES_ESTIMATE = 2048    # a forecast line with 5 pedestrians in metres is ~1.8 kB
@@ -180,7 +182,12 @@ class FileSink:
 
 
 class InlineRunner:
-    """Builds and writes every chunk in this process."""
+    """Builds and writes every chunk in this process, on two threads.
+
+    The calling thread makes each chunk's pieces (numpy) while a helper thread copies the previous
+    chunk's pieces out, hashes and writes them: the compiled loop, hashlib and file writes all release
+    the GIL, so the two overlap on two cores. At most two chunks are in memory.
+    """
 
     chunk_bytes = INLINE_CHUNK_BYTES
 
@@ -188,11 +195,23 @@ class InlineRunner:
         self._contexts = contexts
         self._assembler = ChunkAssembler(cache_bytes=INLINE_CACHE_BYTES)
 
+    def _write(self, pieces: Pieces, sink: FileSink) -> None:
+        sink.write(self._assembler.kernel.to_array(pieces))
+
     def run(self, chunks: Sequence[Chunk], sink: FileSink) -> Iterator[Chunk]:
         """Write ``chunks`` into ``sink`` in order, yielding each chunk once written."""
-        for chunk in chunks:
-            sink.write(self._assembler.chunk(self._contexts[chunk.key], chunk.kind, chunk.start, chunk.stop))
-            yield chunk
+        # one writer thread: its queue keeps the writes in chunk order
+        with ThreadPoolExecutor(max_workers=1) as writer:
+            pending: tuple[Chunk, Future] | None = None
+            for chunk in chunks:
+                pieces = self._assembler.pieces(self._contexts[chunk.key], chunk.kind, chunk.start, chunk.stop)
+                if pending is not None:
+                    pending[1].result()
+                    yield pending[0]
+                pending = (chunk, writer.submit(self._write, pieces, sink))
+            if pending is not None:
+                pending[1].result()
+                yield pending[0]
 
     def close(self, abort: bool = False) -> None:
         pass
