@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labels.thresholds import LabelError, LabelThresholds, get_profile
+from trajprep.arrays import unique_sorted
 from trajprep.windows import PromptSets, Windows
 
 # The paper's answer-list order ("move forward", "move backward", "move left", "move right", "stop").
@@ -121,7 +122,7 @@ def direction_labels(traj: np.ndarray, obs_len: int, th: LabelThresholds) -> np.
 
 def _by_size(prompts: PromptSets) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """(target rows, members (K, s)) for each prompt-set size s >= 2."""
-    for s in np.unique(prompts.size):
+    for s in unique_sorted(prompts.size):
         if s < 2:
             continue
         rows = np.flatnonzero(prompts.size == s)

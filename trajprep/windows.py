@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import polars as pl
 
+from trajprep.arrays import runs_of_sorted, unique_sorted
+
 OBS_LEN = 8
 PRED_LEN = 12
 NON_LINEAR_THRESHOLD = 0.02
@@ -54,6 +56,10 @@ class Windows:
     traj: np.ndarray        # (P, obs_len + pred_len, 2) float32, metres (or the file's units)
     non_linear: np.ndarray  # (P,) bool
     obs_len: int = OBS_LEN
+    # (P,) where each pedestrian-window's first position sits in the phase's table of track rows
+    # (agent-major, frame order; parts one after another): step t is row track_row + t, so windows
+    # that overlap share rows (the corpus formats each row once). None: not known.
+    track_row: np.ndarray | None = None
 
     @property
     def num_windows(self) -> int:
@@ -100,6 +106,7 @@ def empty_windows(options: WindowOptions = WindowOptions()) -> Windows:
         traj=np.zeros((0, options.seq_len, 2), dtype=np.float32),
         non_linear=np.zeros(0, dtype=bool),
         obs_len=options.obs_len,
+        track_row=np.zeros(0, dtype=np.int64),
     )
 
 
@@ -134,7 +141,7 @@ def build_windows(
     seq_len = options.seq_len
     if frames.size == 0:
         return empty_windows(options)
-    unique_frames = np.unique(frames)
+    unique_frames = unique_sorted(frames)
     frame_idx = np.searchsorted(unique_frames, frames)
     order = np.lexsort((frame_idx, agents))
     agents_s, fidx_s, xy_s = agents[order], frame_idx[order], xy[order]
@@ -158,7 +165,7 @@ def build_windows(
     ped_agent = agents_s[first_row]
     by_window = np.lexsort((ped_agent, k))
     first_row, k, ped_agent = first_row[by_window], k[by_window], ped_agent[by_window]
-    window_ids, window_start, counts = np.unique(k, return_index=True, return_counts=True)
+    window_ids, _, counts = runs_of_sorted(k)  # k ascending (sorted by window above)
     keep_window = counts >= options.min_peds
     keep_ped = np.repeat(keep_window, counts)
     first_row, ped_agent = first_row[keep_ped], ped_agent[keep_ped]
@@ -179,6 +186,7 @@ def build_windows(
         traj=rounded.astype(np.float32),
         non_linear=residual >= options.non_linear_threshold,
         obs_len=options.obs_len,
+        track_row=first_row.astype(np.int64),
     )
 
 
@@ -189,6 +197,12 @@ def concat_windows(parts: list[Windows]) -> Windows:
         return empty_windows()
     sizes = np.array([p.num_peds for p in parts])
     shifts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    track_row = None
+    if all(p.track_row is not None for p in parts):
+        # each part's rows after the previous part's last one
+        extent = [int(p.track_row.max()) + p.traj.shape[1] if p.num_peds else 0 for p in parts]
+        row_shift = np.concatenate([[0], np.cumsum(extent)[:-1]])
+        track_row = np.concatenate([p.track_row + r for p, r in zip(parts, row_shift)]).astype(np.int64)
     return Windows(
         scene=np.concatenate([p.scene for p in parts]),
         frame=np.concatenate([p.frame for p in parts]),
@@ -197,6 +211,7 @@ def concat_windows(parts: list[Windows]) -> Windows:
         traj=np.concatenate([p.traj for p in parts]),
         non_linear=np.concatenate([p.non_linear for p in parts]),
         obs_len=parts[0].obs_len,
+        track_row=track_row,
     )
 
 
@@ -246,13 +261,16 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
     last_obs = windows.traj[:, windows.obs_len - 1, :]  # float32
     n_ped = windows.n_ped
     starts = windows.offsets[:-1]
-    for n in np.unique(n_ped):
+    for n in unique_sorted(n_ped):
         win = np.flatnonzero(n_ped == n)
         base = starts[win]                                  # (Wn,)
         peds = base[:, None] + np.arange(n)[None, :]        # (Wn, n) rows of each window
         pos = last_obs[peds]                                # (Wn, n, 2)
-        diff = pos[:, None, :, :] - pos[:, :, None, :]      # (Wn, target, other, 2)
-        dist = np.sqrt((diff * diff).sum(axis=-1))          # float32, as np.linalg.norm
+        # (Wn, target, other) float32 distances, rounded as np.linalg.norm rounds them: a square
+        # per axis, one sum, the root (the sum over an axis of 2 written out)
+        dx = pos[:, None, :, 0] - pos[:, :, None, 0]
+        dy = pos[:, None, :, 1] - pos[:, :, None, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
         order = np.argsort(dist.reshape(-1, n), axis=-1).reshape(win.size, n, n)
         near = order[:, :, 1:max_peds]                      # (Wn, n, m)
         targets = peds.reshape(-1)

@@ -13,19 +13,25 @@ import ctypes
 import llvmlite.binding as llvm
 import numpy as np
 
+from trajprep.corpus.kernel import SLACK
+
 # write_rows(data1, start1, length1, n1, data2, start2, length2, pattern, n_aug, cols, offset, n_off,
-#            empty, out, room, first_row, max_piece, written*) -> next row
+#            block, blocks, empty, out, room, first_row, max_piece, written*) -> next row
 #
-# Row r = i * n_aug + a is the pieces pattern[a, c] + offset[i, c] for every column c (``empty``
-# where offset[i, c] < 0); ids below n1 are in pool 1, the rest in pool 2. Each piece is copied in
-# whole unaligned 8-byte words, up to 7 bytes too many, which the next piece overwrites (pools and
-# ``out`` carry 8 bytes of slack). A row's exact length is only summed when ``cols * max_piece``
+# Row r = i * n_aug + a is the pieces pattern[a, c] + offset[i, block[c]] for every column c
+# (``empty`` where that offset is < 0); ids below n1 are in pool 1, the rest in pool 2. Each piece
+# is copied as one unaligned 16-byte block (most pieces are shorter: no branch on the length), then
+# in 8-byte words if longer, up to 15 bytes too many, which the next piece overwrites (pools and
+# ``out`` carry 16 bytes of slack). A row's exact length is only summed when ``cols * max_piece``
 # bytes might not fit in ``room``.
 _IR = r"""
 define internal void @piece(i8* %d1, i32* %s1, i32* %l1, i64 %n1, i8* %d2, i32* %s2, i32* %l2,
-                            i32* %pat, i32* %off, i64 %c, i32 %empty, i8** %src, i64* %len) alwaysinline {
+                            i32* %pat, i32* %off, i32* %blk, i64 %c, i32 %empty, i8** %src, i64* %len) alwaysinline {
 entry:
-  %op = getelementptr i32, i32* %off, i64 %c
+  %bp = getelementptr i32, i32* %blk, i64 %c
+  %b32 = load i32, i32* %bp
+  %b = sext i32 %b32 to i64
+  %op = getelementptr i32, i32* %off, i64 %b
   %o32 = load i32, i32* %op
   %pp = getelementptr i32, i32* %pat, i64 %c
   %p32 = load i32, i32* %pp
@@ -54,7 +60,8 @@ entry:
 }
 
 define i64 @write_rows(i8* %d1, i32* %s1, i32* %l1, i64 %n1, i8* %d2, i32* %s2, i32* %l2,
-                       i32* %pattern, i64 %n_aug, i64 %cols, i32* %offset, i64 %n_off, i32 %empty,
+                       i32* %pattern, i64 %n_aug, i64 %cols, i32* %offset, i64 %n_off,
+                       i32* %block, i64 %blocks, i32 %empty,
                        i8* %out, i64 %room, i64 %first_row, i64 %max_piece, i64* %written) {
 entry:
   %srcv = alloca i8*
@@ -73,7 +80,7 @@ row_body:
   %i = sdiv i64 %r, %n_aug
   %ia = mul i64 %i, %n_aug
   %a = sub i64 %r, %ia
-  %ioff = mul i64 %i, %cols
+  %ioff = mul i64 %i, %blocks
   %aoff = mul i64 %a, %cols
   %offrow = getelementptr i32, i32* %offset, i64 %ioff
   %patrow = getelementptr i32, i32* %pattern, i64 %aoff
@@ -85,7 +92,7 @@ need:
   %nc = phi i64 [ 0, %row_body ], [ %nc1, %need ]
   %acc = phi i64 [ 0, %row_body ], [ %acc1, %need ]
   call void @piece(i8* %d1, i32* %s1, i32* %l1, i64 %n1, i8* %d2, i32* %s2, i32* %l2,
-                   i32* %patrow, i32* %offrow, i64 %nc, i32 %empty, i8** %srcv, i64* %lenv)
+                   i32* %patrow, i32* %offrow, i32* %block, i64 %nc, i32 %empty, i8** %srcv, i64* %lenv)
   %nl = load i64, i64* %lenv
   %acc1 = add i64 %acc, %nl
   %nc1 = add i64 %nc, 1
@@ -105,14 +112,18 @@ copy:
 
 copy_body:
   call void @piece(i8* %d1, i32* %s1, i32* %l1, i64 %n1, i8* %d2, i32* %s2, i32* %l2,
-                   i32* %patrow, i32* %offrow, i64 %c, i32 %empty, i8** %srcv, i64* %lenv)
+                   i32* %patrow, i32* %offrow, i32* %block, i64 %c, i32 %empty, i8** %srcv, i64* %lenv)
   %src = load i8*, i8** %srcv
   %n = load i64, i64* %lenv
   %dst = getelementptr i8, i8* %out, i64 %cpos
+  %s16 = bitcast i8* %src to <16 x i8>*
+  %d16 = bitcast i8* %dst to <16 x i8>*
+  %v16 = load <16 x i8>, <16 x i8>* %s16, align 1
+  store <16 x i8> %v16, <16 x i8>* %d16, align 1
   br label %word
 
 word:
-  %k = phi i64 [ 0, %copy_body ], [ %k1, %word_body ]
+  %k = phi i64 [ 16, %copy_body ], [ %k1, %word_body ]
   %kin = icmp slt i64 %k, %n
   br i1 %kin, label %word_body, label %word_done
 
@@ -146,7 +157,7 @@ finish:
 
 _P = ctypes.c_void_p
 _I64 = ctypes.c_int64
-_SIGNATURE = ctypes.CFUNCTYPE(_I64, _P, _P, _P, _I64, _P, _P, _P, _P, _I64, _I64, _P, _I64, ctypes.c_int32, _P, _I64, _I64, _I64, _P)
+_SIGNATURE = ctypes.CFUNCTYPE(_I64, _P, _P, _P, _I64, _P, _P, _P, _P, _I64, _I64, _P, _I64, _P, _I64, ctypes.c_int32, _P, _I64, _I64, _I64, _P)
 
 
 def _compile() -> tuple[object, object]:
@@ -173,19 +184,22 @@ def _address(array: np.ndarray, dtype: type) -> int:
     return array.ctypes.data
 
 
-def write_rows(data1, start1, length1, data2, start2, length2, pattern, offset, empty, out, first_row, max_piece) -> tuple[int, int]:
+def write_rows(data1, start1, length1, data2, start2, length2, pattern, offset, block, empty, out, first_row, max_piece) -> tuple[int, int]:
     """Write rows ``first_row..`` into ``out`` while they fit; returns (next row, bytes written).
 
-    Pools ``data*`` (uint8, with 8 bytes of slack), ``start*`` /
-    ``length*`` (int32), ``pattern`` (A, K) and ``offset`` (n, K) int32, ``out`` uint8 with 8 spare
-    bytes at its end.
+    Pools ``data*`` (uint8, with :data:`~trajprep.corpus.kernel.SLACK` bytes of slack), ``start*`` /
+    ``length*`` (int32), ``pattern`` (A, K), ``offset`` (n, B) and ``block`` (K,) int32, ``out``
+    uint8 with ``SLACK`` spare bytes at its end.
     """
     written = ctypes.c_int64(0)
     n_aug, cols = pattern.shape
+    if block.shape != (cols,) or offset.ndim != 2 or (cols and int(block.max()) >= offset.shape[1]) or (cols and int(block.min()) < 0):
+        raise ValueError("the block of every column must be a column of offset")
     row = _WRITE_ROWS(
         _address(data1, np.uint8), _address(start1, np.int32), _address(length1, np.int32), start1.shape[0],
         _address(data2, np.uint8), _address(start2, np.int32), _address(length2, np.int32),
-        _address(pattern, np.int32), n_aug, cols, _address(offset, np.int32), offset.shape[0], int(empty),
-        _address(out, np.uint8), out.shape[0] - 8, int(first_row), int(max_piece), ctypes.addressof(written),
+        _address(pattern, np.int32), n_aug, cols, _address(offset, np.int32), offset.shape[0],
+        _address(block, np.int32), offset.shape[1], int(empty),
+        _address(out, np.uint8), out.shape[0] - SLACK, int(first_row), int(max_piece), ctypes.addressof(written),
     )
     return int(row), int(written.value)

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from trajprep import prompts
+from trajprep.arrays import unique_inverse, unique_sorted
 from trajprep.corpus.augment import Augmentations, augmentations
 from trajprep.corpus.inputs import Coordinates, PhaseInput
 from trajprep.corpus.kernel import SLACK, PieceKernel, PiecePool, Pieces, PoolData
@@ -55,10 +56,15 @@ class FileContext:
     pred_len: int
     traj: np.ndarray            # (P, T, 2) float32 metres or int32 pixels
     flip_centre: np.ndarray     # (P, 2) of each pedestrian row's scene: float64 metres / int32 pixels
+    positions: np.ndarray       # (R, 2) the distinct positions: traj[p, t] == positions[first_row[p] + t]
+    first_row: np.ndarray       # (P,) int64; overlapping ranges of rows belong to one scene
     members: np.ndarray         # (P, MAX) prompt sets, -1 padded
     size: np.ndarray            # (P,)
-    headers: np.ndarray         # (P, W) uint8 per target: '"scene": ..., "non_linear_ped": ...', NUL padded
-    header_length: np.ndarray   # (P,)
+    scene_names: tuple[bytes, ...]  # per scene: its name as a JSON string
+    frame: ByteColumn           # per target: the window's first frame id
+    n_ped: ByteColumn           # per target: pedestrians in its window
+    ped_id: ByteColumn          # per target: its index in its window
+    non_linear: np.ndarray      # (P,) 0 / 1
     captions: tuple[bytes, ...]  # per scene: the JSON-escaped caption
     target_scene: np.ndarray    # (P,) scene of each target
     labels: dict[str, np.ndarray] | None  # direction, group, collision, mimicry: (P,) codes
@@ -80,20 +86,13 @@ def file_context(phase: PhaseInput, variant: Variant, captions: Sequence[str] | 
     w = phase.windows
     coords: Coordinates = phase.coordinates(variant.units)
     scene = phase.target_scene
-    names = [json.dumps(s.scene) for s in phase.scenes]
-    headers = [
-        f'"scene": {names[s]}, "frame": {f}, "n_ped": {n}, "ped_id": {i}, "non_linear_ped": {"true" if b else "false"}'.encode()
-        for s, f, n, i, b in zip(
-            scene.tolist(), np.repeat(w.frame, w.n_ped).tolist(), np.repeat(w.n_ped, w.n_ped).tolist(), w.ped_index.tolist(), w.non_linear.tolist()
-        )
-    ]
-    header_length = np.array([len(h) for h in headers], dtype=np.int64)
-    width = int(header_length.max(initial=0))
-    header_table = np.frombuffer(b"".join(h.ljust(width, b"\0") for h in headers), dtype=np.uint8).reshape(len(headers), width)
+    numbers = NumberFormatter()
+    flip_centre = coords.flip_centre[scene] if len(phase.scenes) else np.zeros((0, 2))
     needs_caption = variant.multimodal or variant.context
     if needs_caption and captions is None:
         raise TrajprepError(f"variant {variant.name} needs scene captions")
     escaped = [_json_text(c) for c in captions] if needs_caption else [b""] * len(phase.scenes)
+    positions, first_row = position_table(coords.traj, flip_centre, w.track_row)
     label_arrays = None
     if variant.multimodal:
         if labels is None:
@@ -105,15 +104,52 @@ def file_context(phase: PhaseInput, variant: Variant, captions: Sequence[str] | 
         obs_len=w.obs_len,
         pred_len=w.pred_len,
         traj=coords.traj,
-        flip_centre=coords.flip_centre[scene] if len(phase.scenes) else np.zeros((0, 2)),
+        flip_centre=flip_centre,
+        positions=positions,
+        first_row=first_row,
         members=phase.prompts.members,
         size=phase.prompts.size,
-        headers=header_table,
-        header_length=header_length,
+        scene_names=tuple(json.dumps(s.scene).encode() for s in phase.scenes),
+        frame=numbers.integer(np.repeat(w.frame, w.n_ped)),
+        n_ped=numbers.integer(np.repeat(w.n_ped, w.n_ped)),
+        ped_id=numbers.integer(w.ped_index),
+        non_linear=w.non_linear.astype(np.int64),
         captions=tuple(escaped),
         target_scene=scene,
         labels=label_arrays,
     )
+
+
+def position_table(traj: np.ndarray, centre: np.ndarray, track_row: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(positions (R, 2), first_row (P,)) with ``traj[p, t] == positions[first_row[p] + t]``.
+
+    Overlapping windows of one pedestrian show the same track rows (a window slides one frame at a
+    time), so the corpus formats each row once instead of once per window. The rows come from
+    ``Windows.track_row``; the table is checked bit for bit against ``traj``, and windows whose rows
+    overlap must share a flip centre (one scene). Without ``track_row``, or if a check fails, every
+    pedestrian-window gets rows of its own.
+    """
+    P, T = traj.shape[:2]
+    point = np.dtype(f"u{2 * traj.dtype.itemsize}") if 2 * traj.dtype.itemsize in (4, 8) else None
+    fallback = (traj.reshape(P * T, 2), np.arange(P, dtype=np.int64) * T)
+    if track_row is None or point is None or track_row.shape != (P,) or P == 0 or int(track_row.min()) < 0:
+        return fallback
+    first = track_row.astype(np.int64)
+    rows = (first[:, None] + np.arange(T)).ravel()
+    R = int(rows.max()) + 1
+    if R > P * T:  # sparser than one row per step: no gain
+        return fallback
+    points = np.ascontiguousarray(traj).view(point).reshape(P * T)  # one item per (x, y) pair
+    table = np.zeros(R, dtype=point)
+    table[rows] = points
+    if not np.array_equal(table[rows], points):
+        return fallback
+    order = np.argsort(first, kind="stable")
+    overlap = first[order][1:] < first[order][:-1] + T
+    c = centre[order]
+    if not np.array_equal(c[1:][overlap], c[:-1][overlap]):
+        return fallback
+    return table.view(traj.dtype).reshape(R, 2), first
 
 
 def coordinate_values(base: np.ndarray, centre: np.ndarray, shifts: np.ndarray | None, flips: np.ndarray) -> np.ndarray:
@@ -178,6 +214,25 @@ def _coordinate_pool(text: ByteColumn, js: ByteColumn, n: int) -> tuple[PoolData
     return pool, ids[0], ids[1]
 
 
+def _chunk_rows(first: np.ndarray, T: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rows, row0, owner): the position rows that the ranges ``first[u] : first[u] + T`` cover, each
+    once, in runs of overlapping ranges; ``rows[row0[u] + t] == first[u] + t``; ``owner`` is one ``u``
+    per row whose range covers it (a run is one scene: :func:`position_table`)."""
+    order = np.argsort(first, kind="stable")
+    s = first[order]
+    new = np.ones(s.shape[0], dtype=bool)
+    new[1:] = s[1:] >= s[:-1] + T
+    run = np.cumsum(new) - 1
+    starts = s[new]
+    last = np.append(np.flatnonzero(new)[1:], s.shape[0]) - 1
+    length = s[last] + T - starts
+    local_start = np.cumsum(length) - length
+    row0 = np.empty_like(first)
+    row0[order] = s - starts[run] + local_start[run]
+    rows = np.repeat(starts - local_start, length) + np.arange(int(length.sum()))
+    return rows, row0, np.repeat(order[new], length)
+
+
 @dataclass(frozen=True)
 class _Coordinates:
     """The formatted coordinates of a chunk's pedestrians (shared by the chunk's record types)."""
@@ -185,6 +240,7 @@ class _Coordinates:
     owner: FileContext       # keeps the context alive while cached (the cache key is its id)
     peds: np.ndarray         # (U,) pedestrian rows
     local: np.ndarray        # (n_t, M) position of each prompt member in ``peds``
+    row0: np.ndarray         # (U,) int64: the local position row of each pedestrian's first step
     pool: PoolData
     empty: int
     text: _CoordPieces
@@ -221,16 +277,17 @@ class ChunkAssembler:
                 return plain
         members = ctx.members[start:stop]
         present = np.arange(members.shape[1])[None, :] < ctx.size[start:stop, None]
-        peds, local = np.unique(np.where(present, members, members[:, :1]), return_inverse=True)
-        shifts, flips = np.unique(aug.shift), np.unique(aug.flip)
-        values = coordinate_values(ctx.traj[peds], ctx.flip_centre[peds], shifts if shifted else None, flips).ravel()
+        peds, local = unique_inverse(np.where(present, members, members[:, :1]))
+        rows, row0, owner = _chunk_rows(ctx.first_row[peds], ctx.obs_len + ctx.pred_len)
+        shifts, flips = unique_sorted(aug.shift), unique_sorted(aug.flip)
+        values = coordinate_values(ctx.positions[rows][:, None, :], ctx.flip_centre[peds[owner]], shifts if shifted else None, flips).ravel()
         pixel = ctx.variant.units == "pixel"
         sep = prompts.COORD_SEPARATOR.encode()
         tail = prompts.TRAJ_SEPARATOR.encode()
         text = self.numbers.format(values, "int" if pixel else "fixed2", ((prompts.COORD_PREFIX.encode(), sep), (b"", prompts.COORD_SUFFIX.encode() + tail)))
         js = self.numbers.format(values, "int" if pixel else "json6", ((b"[", b", "), (b"", b"]" + b", ")))
         pool, text_ids, json_ids = _coordinate_pool(text, js, values.size)
-        coords = _Coordinates(ctx, peds, local.reshape(members.shape), pool, 0, text_ids, json_ids)
+        coords = _Coordinates(ctx, peds, local.reshape(members.shape), row0, pool, 0, text_ids, json_ids)
         if aug.count == 1:
             # The six record types visit the same chunks in turn: keep the first ones that fit
             # (evicting would miss every time on that cyclic pattern); forget other files' chunks.
@@ -256,11 +313,11 @@ class ChunkAssembler:
         # 1-2. every coordinate value of the chunk's pedestrians, formatted once with its punctuation;
         # only forecast records shift (a shift by 0 still turns -0.0 into 0.0)
         coords = self._coordinates(ctx, start, stop, aug, shifted=kind == "forecast")
-        local, empty, text, js = coords.local, coords.empty, coords.text, coords.json
+        local, row0, empty, text, js = coords.local, coords.row0, coords.empty, coords.text, coords.json
         pool = PiecePool(coords.pool.count)
-        shifts, flips = np.unique(aug.shift), np.unique(aug.flip)
+        shifts, flips = unique_sorted(aug.shift), unique_sorted(aug.flip)
 
-        # 3. the piece ids of every record; value id = ((u * T + t) * 2 + axis) * NJ * NF + j * NF + f
+        # 3. the piece ids of every record; value id = ((row0[u] + t) * 2 + axis) * NJ * NF + j * NF + f
         NJ, NF = shifts.size, flips.size
         per_step = 2 * NJ * NF
         jx = np.searchsorted(shifts, aug.shift[:, 0])
@@ -272,19 +329,23 @@ class ChunkAssembler:
         steps = np.where(aug.reverse[:, None], np.arange(T)[::-1][None, :], np.arange(T)[None, :])
         obs_steps, pred_steps = steps[:, :obs_len], steps[:, obs_len:]
 
-        # Row (target i, augmentation a) = pattern[a] + offset[i] column by column (kernel.Pieces).
-        patterns: list[np.ndarray] = []   # (A, w) or (1, w)
-        offsets: list[np.ndarray] = []    # (n_t, w) or (1, w); negative: the empty piece
+        # Row (target i, augmentation a) = pattern[a, c] + offset[i, block[c]] column by column
+        # (kernel.Pieces); offset column 0 is all zeros, for the constant pieces.
+        patterns: list[np.ndarray] = []   # (A, w) each
+        offsets: list[np.ndarray] = [np.zeros(n_t, dtype=np.int64)]  # (n_t,) each; negative: the empty piece
+        column_block: list[np.ndarray] = []
 
-        def block(pattern: np.ndarray, offset: np.ndarray) -> None:
+        def block(pattern: np.ndarray, offset: np.ndarray | None) -> None:
             patterns.append(np.broadcast_to(pattern, (A, pattern.shape[-1])))
-            offsets.append(np.broadcast_to(offset, (n_t, offset.shape[-1])))
+            if offset is not None:
+                offsets.append(offset)
+            column_block.append(np.full(pattern.shape[-1], len(offsets) - 1 if offset is not None else 0, dtype=np.int32))
 
         def const(piece: bytes) -> None:
-            block(np.array([[pool.add(piece)]]), np.zeros((1, 1), dtype=np.int64))
+            block(np.array([[pool.add(piece)]]), None)
 
         def per_target(ids: np.ndarray) -> None:
-            block(np.zeros((1, 1), dtype=np.int64), ids.reshape(n_t, 1))
+            block(np.zeros((1, 1), dtype=np.int64), ids.reshape(n_t))
 
         def points(u: np.ndarray, step: np.ndarray, pc: _CoordPieces, show: np.ndarray | None = None) -> None:
             """Two pieces per point of pedestrians ``u`` (n_t,) at ``step`` (A, L)."""
@@ -293,17 +354,23 @@ class ChunkAssembler:
             pattern[:, 0::2] = pc.first + first_off[:, None] + step * per_step
             pattern[:, 1::2] = pc.second + second_off[:, None] + step * per_step
             pattern[:, -1] += pc.last - pc.second
-            offset = np.repeat((u.astype(np.int64) * T * per_step)[:, None], 2 * L, axis=1)
+            offset = row0[u] * per_step
             if show is not None:
-                offset[~show] = -1
+                offset = np.where(show, offset, -1)
             block(pattern, offset)
 
         const(b'{"id": ')
         ids = self.numbers.integer(np.arange(start * A, stop * A) if kind == "forecast" else np.arange(start, stop))
         id_base = pool.add_rows(ids.data, ids.start, ids.length)
-        block(np.arange(A)[:, None], (id_base + np.arange(n_t) * A)[:, None])
+        block(np.arange(A)[:, None], id_base + np.arange(n_t) * A)
         const(b', "type": ' + json.dumps(kind).encode() + b", ")
-        per_target(pool.add_rows(ctx.headers[start:stop], np.zeros(n_t, dtype=np.int64), ctx.header_length[start:stop]) + np.arange(n_t))
+        const(b'"scene": ')
+        per_target(pool.add_bytes(ctx.scene_names) + ctx.target_scene[start:stop])
+        for key, column in ((b"frame", ctx.frame), (b"n_ped", ctx.n_ped), (b"ped_id", ctx.ped_id)):
+            const(b', "' + key + b'": ')
+            per_target(pool.add_rows(column.data[start:stop], column.start[start:stop], column.length[start:stop]) + np.arange(n_t))
+        const(b', "non_linear_ped": ')
+        per_target(pool.add_bytes([b"false", b"true"]) + ctx.non_linear[start:stop])
         u0 = local[:, 0]
         const(b', "obs_traj": [')
         points(u0, obs_steps, js)
@@ -347,8 +414,8 @@ class ChunkAssembler:
         const(b'"}\n')
 
         pattern = np.concatenate(patterns, axis=1).astype(np.int32)
-        offset = np.concatenate(offsets, axis=1).astype(np.int32)
-        return Pieces(coords.pool, pool.freeze(), np.ascontiguousarray(pattern), np.ascontiguousarray(offset), empty)
+        offset = np.stack(offsets, axis=1).astype(np.int32)
+        return Pieces(coords.pool, pool.freeze(), np.ascontiguousarray(pattern), offset, np.concatenate(column_block), empty)
 
 
 def chunk_bytes(ctx: FileContext, kind: str, start: int, stop: int) -> bytes:

@@ -30,6 +30,7 @@ from trajprep import __version__
 from trajprep.corpus.assemble import FileContext, file_context
 from trajprep.corpus.card import dataset_card
 from trajprep.corpus.inputs import SceneInfo, load_phase, store_captions
+from trajprep.corpus.kernel import compile_in_background
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.writer import Chunk, ExportError, FileSink, Runner, make_runner, output_name, plan_chunks
 from trajprep.errors import SplitError
@@ -232,6 +233,7 @@ class Exporter:
                 results[v] = FileResult(names[v], True, entry["total_records"], entry["bytes"], 0.0)
         if not todo:
             return [results[v] for v in variants]
+        compile_in_background()
         phase = load_phase(self.store, spec.parts, train=spec.train, options=self.options.window)
         if phase.num_targets == 0:
             raise ExportError(f"{spec.fold} {spec.phase}: no window has {self.options.window.min_peds} pedestrians present for {self.options.window.seq_len} steps")

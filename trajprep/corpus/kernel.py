@@ -10,19 +10,35 @@ JIT-compiled from LLVM IR; without it (or with ``TRAJPREP_NO_JIT=1``) the same b
 
 from __future__ import annotations
 
+import importlib
 import os
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-SLACK = 8
+SLACK = 16  # spare bytes after a pool's data and an output buffer: the loop copies whole 16-byte blocks
 ROW_BYTES_GUESS = 4096  # first output allocation per row (virtual memory: untouched pages cost nothing)
 JIT_ENV = "TRAJPREP_NO_JIT"
 
 
 def jit_disabled() -> bool:
     return os.environ.get(JIT_ENV, "") not in ("", "0")
+
+
+def compile_in_background() -> None:
+    """Start compiling the piece loop on a helper thread (LLVM runs without the GIL, so this overlaps
+    with loading the inputs); the first use waits for it through the import lock."""
+    if not jit_disabled():
+        threading.Thread(target=_import_jit, name="trajprep-jit", daemon=True).start()
+
+
+def _import_jit() -> None:
+    try:
+        importlib.import_module("trajprep.corpus._jit")
+    except ImportError:
+        pass  # the first use finds it missing again and takes the bytes.join path
 
 
 @dataclass(frozen=True)
@@ -49,15 +65,17 @@ class Pieces:
     Piece ids below ``first.count`` are in ``first`` (the chunk's coordinates, shared by every record
     type of the chunk), the others in ``second`` (template text, ids, headers, answers). Rows are
     (target ``i``, augmentation ``a``) pairs, ``r = i * A + a``; row ``r`` is the pieces
-    ``pattern[a, c] + offset[i, c]`` for every column ``c``, or the ``empty`` piece where
-    ``offset[i, c] < 0`` (an absent prompt member). Per-augmentation and per-target parts add up
-    because every coordinate table is laid out as (target stride) + (augmentation variant).
+    ``pattern[a, c] + offset[i, block[c]]`` for every column ``c``, or the ``empty`` piece where that
+    offset is negative (an absent prompt member). Per-augmentation and per-target parts add up
+    because every coordinate table is laid out as (target stride) + (augmentation variant); the
+    columns of one block (a trajectory's points, say) share one per-target offset.
     """
 
     first: PoolData
     second: PoolData
     pattern: np.ndarray  # (A, K) int32
-    offset: np.ndarray   # (n, K) int32, negative: the empty piece
+    offset: np.ndarray   # (n, B) int32, negative: the empty piece
+    block: np.ndarray    # (K,) int32: the offset column of each column
     empty: int
 
     @property
@@ -66,8 +84,8 @@ class Pieces:
 
     def index(self, first_row: int = 0, stop_row: int | None = None) -> np.ndarray:
         """(rows, K) piece ids (materialised; the compiled kernel never needs this)."""
-        ids = self.pattern[None, :, :] + self.offset[:, None, :]
-        ids = np.where(self.offset[:, None, :] < 0, self.empty, ids)
+        offset = self.offset[:, None, self.block]
+        ids = np.where(offset < 0, self.empty, self.pattern[None, :, :] + offset)
         return ids.reshape(self.rows, -1)[first_row:stop_row]
 
     def lengths(self) -> np.ndarray:
@@ -109,7 +127,7 @@ class PieceKernel:
         first.add_bytes([b"", b"a"])
         second = PiecePool(first.count)
         second.add(b"b")
-        pieces = Pieces(first.freeze(), second.freeze(), np.array([[1, 2, 0]], dtype=np.int32), np.zeros((1, 3), dtype=np.int32), 0)
+        pieces = Pieces(first.freeze(), second.freeze(), np.array([[1, 2, 0]], dtype=np.int32), np.zeros((1, 1), dtype=np.int32), np.zeros(3, dtype=np.int32), 0)
         self.to_array(pieces)
 
     def to_array(self, pieces: Pieces, first_row: int = 0) -> np.ndarray:
@@ -144,7 +162,7 @@ class PieceKernel:
             return first_row + fits, len(data)
         a, b = pieces.first, pieces.second
         max_piece = max(int(a.length.max(initial=0)), int(b.length.max(initial=0)))
-        row, written = jit(a.data, a.start, a.length, b.data, b.start, b.length, pieces.pattern, pieces.offset, pieces.empty, out, first_row, max_piece)
+        row, written = jit(a.data, a.start, a.length, b.data, b.start, b.length, pieces.pattern, pieces.offset, pieces.block, pieces.empty, out, first_row, max_piece)
         return int(row), int(written)
 
 

@@ -88,27 +88,108 @@ def _int_table(limit: int) -> ByteColumn:
     return _signed_ints(mags, neg)
 
 
-def _fraction_table(places: int, trim: bool) -> ByteColumn:
-    """``.ddd`` for every ``places``-digit fraction, left-aligned; ``trim`` drops trailing zeros (keeping one digit)."""
+def _small_digits(places: int, trim: bool, suffix: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """(10**places, places + len(suffix)) uint8 digits of 0..10**places-1 (zero-padded) + suffix, NUL after; lengths.
+
+    ``trim`` drops trailing zeros (0 keeps one digit). Only for small tables (built row by row in numpy).
+    """
     count = 10**places
-    # digit q of every fraction in order is arange(10) with each digit repeated 10**(places-1-q)
-    # times, tiled: no integer division over the 10**places rows (the 6-place tables have 10**6)
-    digit = np.empty((count, places), dtype=np.uint8)
-    for q in range(places):
-        digit[:, q] = np.tile(np.repeat(np.arange(10, dtype=np.uint8), 10 ** (places - 1 - q)), 10**q)
-    if trim and places > 1:
-        # keep up to the last non-zero digit, at least one
-        # (uint8 throughout: the temporaries of the 10**6-row tables stay small)
-        nonzero = digit != 0
-        digits = np.uint8(places) - np.argmax(nonzero[:, ::-1], axis=1).astype(np.uint8)
-        digits[~nonzero.any(axis=1)] = 1
+    value = np.arange(count, dtype=np.int64)
+    digit = np.stack([(value // 10 ** (places - 1 - q)) % 10 for q in range(places)], axis=1).astype(np.uint8)
+    if trim:
+        zeros = np.zeros(count, dtype=np.int64)
+        for q in range(1, places):
+            zeros += value % 10**q == 0
+        ndig = np.where(value == 0, 1, places - zeros)
     else:
-        digits = np.full(count, places, dtype=np.uint8)
-    data = np.zeros((count, places + 1), dtype=np.uint8)
-    data[:, 0] = DOT
-    for q in range(places):
-        data[:, 1 + q] = np.where(q < digits, digit[:, q] + ASCII_ZERO, 0)
-    return ByteColumn(data, np.zeros(count, dtype=np.int64), digits.astype(np.int64) + 1)
+        ndig = np.full(count, places, dtype=np.int64)
+    out = np.zeros((count, places + len(suffix)), dtype=np.uint8)
+    out[:, :places] = np.where(np.arange(places)[None, :] < ndig[:, None], digit + ASCII_ZERO, 0)
+    rows = np.arange(count)
+    for j, ch in enumerate(suffix):
+        out[rows, ndig + j] = ch
+    return out, ndig + len(suffix)
+
+
+@dataclass(frozen=True)
+class FractionTable:
+    """Writes ``.ddd<suffix>`` for fractions ``0 .. 10**places - 1`` from tables of at most 1000 rows.
+
+    A fraction ``hi * 10**b + lo`` is ``.`` + the ``a`` digits of ``hi`` + the ``b`` digits of ``lo``
+    (``a = places // 2``) — trimmed: ``lo``'s trailing zeros dropped, and where ``lo`` is 0, ``.`` +
+    ``hi`` trimmed (``.0`` for 0). Small tables stay in the CPU cache; one row per fraction would be
+    10**6 rows for 6 places.
+    """
+
+    places: int
+    trim: bool
+    suffix: bytes
+    high: np.ndarray           # (10**a, 1 + a) uint8: "." + a digits
+    low: np.ndarray            # (10**b, b + len(suffix)) uint8: b digits (trimmed) + suffix
+    low_length: np.ndarray     # (10**b,) uint8
+    alone: np.ndarray | None   # trim and a > 0: (10**a, 1 + a + len(suffix)) "." + hi trimmed + suffix
+    alone_length: np.ndarray | None
+
+    @property
+    def width(self) -> int:
+        return 1 + self.places + len(self.suffix)
+
+    @classmethod
+    def build(cls, places: int, trim: bool, suffix: bytes = b"") -> "FractionTable":
+        a = places // 2
+        b = places - a
+        digits, _ = _small_digits(a, False, b"")
+        high = np.zeros((10**a, 1 + a), dtype=np.uint8)
+        high[:, 0] = DOT
+        high[:, 1:] = digits
+        low, low_length = _small_digits(b, trim, suffix)
+        alone = alone_length = None
+        if trim and a:
+            rest, rest_length = _small_digits(a, True, suffix)
+            alone = np.zeros((10**a, 1 + a + len(suffix)), dtype=np.uint8)
+            alone[:, 0] = DOT
+            alone[:, 1:] = rest
+            alone_length = (1 + rest_length).astype(np.uint8)
+        return cls(places, trim, suffix, high, low, (low_length + 1 + a).astype(np.uint8), alone, alone_length)
+
+    def write(self, frac: np.ndarray, out: np.ndarray, length: np.ndarray) -> None:
+        """Write each fraction's text at the start of its row of ``out`` (n, width); add its length to ``length``."""
+        a = self.places // 2
+        hi, lo = np.divmod(frac, 10 ** (self.places - a))
+        _take_rows(self.high, hi, out[:, : 1 + a])
+        _take_rows(self.low, lo, out[:, 1 + a : 1 + a + self.low.shape[1]])
+        added = self.low_length[lo]
+        if self.alone is not None:
+            zero = np.flatnonzero(lo == 0)
+            out[zero, : self.alone.shape[1]] = self.alone[hi[zero]]
+            out[zero, self.alone.shape[1] :] = 0
+            added[zero] = self.alone_length[hi[zero]]
+        length += added
+
+
+def _small_digits(places: int, trim: bool, suffix: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """(10**places, places + len(suffix)) uint8: the digits of 0 .. 10**places - 1 (zero-padded) + suffix,
+    NUL after; and their lengths. ``trim`` drops trailing zeros (0 keeps one digit)."""
+    count = 10**places
+    value = np.arange(count, dtype=np.int64)
+    if places == 0:
+        ndig = np.zeros(1, dtype=np.int64)
+        digit = np.zeros((1, 0), dtype=np.uint8)
+    else:
+        digit = np.stack([(value // 10 ** (places - 1 - q)) % 10 for q in range(places)], axis=1).astype(np.uint8)
+        if trim:
+            zeros = np.zeros(count, dtype=np.int64)
+            for q in range(1, places):
+                zeros += value % 10**q == 0
+            ndig = np.where(value == 0, 1, places - zeros)
+        else:
+            ndig = np.full(count, places, dtype=np.int64)
+    out = np.zeros((count, places + len(suffix)), dtype=np.uint8)
+    out[:, :places] = np.where(np.arange(places)[None, :] < ndig[:, None], digit + ASCII_ZERO, 0)
+    rows = np.arange(count)
+    for j, ch in enumerate(suffix):
+        out[rows, ndig + j] = ch
+    return out, ndig + len(suffix)
 
 
 def _scaled(values: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -182,15 +263,13 @@ Affixes = tuple[tuple[bytes, bytes], ...]
 class NumberFormatter:
     """Formats arrays of numbers as the corpus writes them; keeps its fraction tables between calls."""
 
-    _fractions: dict[tuple[int, bool, bytes], ByteColumn] = field(default_factory=dict, repr=False)
+    _fractions: dict[tuple[int, bool, bytes], FractionTable] = field(default_factory=dict, repr=False)
 
-    def _fraction(self, places: int, trim: bool, suffix: bytes = b"") -> ByteColumn:
+    def _fraction(self, places: int, trim: bool, suffix: bytes = b"") -> FractionTable:
         """``.ddd<suffix>`` for every ``places``-digit fraction (built once per formatter)."""
         key = (places, trim, suffix)
         if key not in self._fractions:
-            table = _with_suffix(_fraction_table(places, trim), suffix)
-            # small integer types: the 6-place tables have 10**6 rows
-            self._fractions[key] = ByteColumn(table.data, table.start.astype(np.uint8), table.length.astype(np.uint8))
+            self._fractions[key] = FractionTable.build(places, trim, suffix)
         return self._fractions[key]
 
     def format(self, values: np.ndarray, style: str, affixes: Affixes = ((b"", b""),)) -> ByteColumn:
@@ -245,8 +324,7 @@ class NumberFormatter:
                 _take_rows(ints.data, row, data[rows, lo:wi])
                 start[rows], length[rows] = ints.start[row] + lo, ints.length[row]
             if fracs is not None:
-                _take_rows(fracs.data, frac, data[rows, wi : wi + fracs.width])
-                length[rows] += fracs.length[frac]
+                fracs.write(frac, data[rows, wi : wi + fracs.width], length[rows])
         column = ByteColumn(data, start, length)
         where = np.flatnonzero(python)
         if where.size:

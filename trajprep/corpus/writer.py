@@ -30,7 +30,6 @@ from types import TracebackType
 import numpy as np
 
 from trajprep.corpus.assemble import ChunkAssembler, FileContext
-from trajprep.corpus.kernel import Pieces
 from trajprep.errors import TrajprepError
 from trajprep.paths import atomic_path
 
@@ -124,7 +123,9 @@ class FileSink:
 
     def __enter__(self) -> "FileSink":
         self.path = self._atomic.__enter__()
-        self._handle = open(self.path, "wb")
+        # "r+b", not "wb": the temporary file exists (empty), and truncating it on open makes ext4
+        # (auto_da_alloc) start writing the whole file back to disk when it is closed
+        self._handle = open(self.path, "r+b")
         self._raw = _HashingWriter(self._handle)
         if self.compress == "zstd":
             import zstandard
@@ -184,9 +185,9 @@ class FileSink:
 class InlineRunner:
     """Builds and writes every chunk in this process, on two threads.
 
-    The calling thread makes each chunk's pieces (numpy) while a helper thread copies the previous
-    chunk's pieces out, hashes and writes them: the compiled loop, hashlib and file writes all release
-    the GIL, so the two overlap on two cores. At most two chunks are in memory.
+    The calling thread makes each chunk's pieces (numpy) and copies them out (the compiled loop)
+    while a helper thread hashes and writes the previous chunk: the compiled loop, hashlib and file
+    writes all release the GIL, so the two overlap on two cores. At most three chunks are in memory.
     """
 
     chunk_bytes = INLINE_CHUNK_BYTES
@@ -195,20 +196,17 @@ class InlineRunner:
         self._contexts = contexts
         self._assembler = ChunkAssembler(cache_bytes=INLINE_CACHE_BYTES)
 
-    def _write(self, pieces: Pieces, sink: FileSink) -> None:
-        sink.write(self._assembler.kernel.to_array(pieces))
-
     def run(self, chunks: Sequence[Chunk], sink: FileSink) -> Iterator[Chunk]:
         """Write ``chunks`` into ``sink`` in order, yielding each chunk once written."""
         # one writer thread: its queue keeps the writes in chunk order
         with ThreadPoolExecutor(max_workers=1) as writer:
             pending: tuple[Chunk, Future] | None = None
             for chunk in chunks:
-                pieces = self._assembler.pieces(self._contexts[chunk.key], chunk.kind, chunk.start, chunk.stop)
+                data = self._assembler.chunk(self._contexts[chunk.key], chunk.kind, chunk.start, chunk.stop)
                 if pending is not None:
                     pending[1].result()
                     yield pending[0]
-                pending = (chunk, writer.submit(self._write, pieces, sink))
+                pending = (chunk, writer.submit(sink.write, data))
             if pending is not None:
                 pending[1].result()
                 yield pending[0]
