@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import importlib
 import sys
 
@@ -33,7 +34,11 @@ class LazyGroup(click.Group):
     def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
         if name not in COMMANDS:
             return None
-        return getattr(importlib.import_module(f"trajprep.commands.{name}"), COMMANDS[name])
+        command = getattr(importlib.import_module(f"trajprep.commands.{name}"), COMMANDS[name])
+        # The modules just imported live as long as the process: keep the garbage collector from
+        # walking their objects again and again (a full pass over numpy + polars is ~15 ms).
+        gc.freeze()
+        return command
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

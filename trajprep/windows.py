@@ -175,7 +175,7 @@ def build_windows(
     rows = first_row[:, None] + np.arange(seq_len)[None, :]
     # The paper rounds the float64 values to 4 decimals before its float32 cast, and fits the
     # non-linearity polynomial on the rounded float64 values.
-    rounded = np.around(xy_s[rows], decimals=4)
+    rounded = np.around(xy_s, decimals=4)[rows]  # elementwise: rounding each track row once is the same
     future = rounded[:, -options.pred_len :, :]
     residual = polyfit_residuals(future[:, :, 0]) + polyfit_residuals(future[:, :, 1])
     return Windows(

@@ -23,7 +23,8 @@ The result is exactly ``json.dumps(round_floats(record)) + "\\n"`` per record
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +45,23 @@ RELATION_LABELS: tuple[str, ...] = ("direction",) + prompts.RELATION_TYPES
 def _json_text(text: str) -> bytes:
     """A string's JSON-escaped form without the quotes (text inside a JSON string)."""
     return json.dumps(text)[1:-1].encode("ascii")
+
+
+class DeferredLabels(Mapping):
+    """The label codes of a phase, being computed on a helper thread: a file's first record types
+    (forecast, destination) need none, so they are written meanwhile; the first lookup waits."""
+
+    def __init__(self, labels: Future) -> None:
+        self._labels = labels
+
+    def __getitem__(self, kind: str) -> np.ndarray:
+        return np.asarray(getattr(self._labels.result(), kind))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(RELATION_LABELS)
+
+    def __len__(self) -> int:
+        return len(RELATION_LABELS)
 
 
 @dataclass(frozen=True)
@@ -67,7 +85,7 @@ class FileContext:
     non_linear: np.ndarray      # (P,) 0 / 1
     captions: tuple[bytes, ...]  # per scene: the JSON-escaped caption
     target_scene: np.ndarray    # (P,) scene of each target
-    labels: dict[str, np.ndarray] | None  # direction, group, collision, mimicry: (P,) codes
+    labels: Mapping[str, np.ndarray] | None  # direction, group, collision, mimicry: (P,) codes
 
     @property
     def num_targets(self) -> int:
@@ -97,7 +115,7 @@ def file_context(phase: PhaseInput, variant: Variant, captions: Sequence[str] | 
     if variant.multimodal:
         if labels is None:
             raise TrajprepError(f"variant {variant.name} needs labels")
-        label_arrays = {k: np.asarray(getattr(labels, k)) for k in RELATION_LABELS}
+        label_arrays = labels if isinstance(labels, DeferredLabels) else {k: np.asarray(getattr(labels, k)) for k in RELATION_LABELS}
     return FileContext(
         variant=variant,
         train=phase.train,
@@ -234,6 +252,32 @@ def _chunk_rows(first: np.ndarray, T: int) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 @dataclass(frozen=True)
+class _Segments:
+    """First piece ids of whole trajectory segments, one piece per pedestrian of a chunk (``id + u``).
+
+    Without augmentation every record shows a pedestrian's steps in the same order, so each segment
+    (``[x, y], [x, y], ...`` of the observed or future steps, and ``(x, y), ...`` the same in the
+    prompt text) is built once per chunk and then copied whole by every record that shows it.
+    """
+
+    obs_json: int
+    pred_json: int
+    obs_text: int
+    pred_text: int
+
+
+def _point_pattern(pc: _CoordPieces, first_off: np.ndarray, second_off: np.ndarray, step: np.ndarray, per_step: int) -> np.ndarray:
+    """(A, 2L) piece ids of the points at ``step`` (A, L) relative to a pedestrian's first value:
+    two pieces per point, the last point without its trailing separator."""
+    A, L = step.shape
+    pattern = np.empty((A, 2 * L), dtype=np.int64)
+    pattern[:, 0::2] = pc.first + np.reshape(first_off, (-1, 1)) + step * per_step
+    pattern[:, 1::2] = pc.second + np.reshape(second_off, (-1, 1)) + step * per_step
+    pattern[:, -1] += pc.last - pc.second
+    return pattern
+
+
+@dataclass(frozen=True)
 class _Coordinates:
     """The formatted coordinates of a chunk's pedestrians (shared by the chunk's record types)."""
 
@@ -245,6 +289,7 @@ class _Coordinates:
     empty: int
     text: _CoordPieces
     json: _CoordPieces
+    segments: _Segments | None  # without augmentation
 
 
 # Formatted coordinates kept between chunks without augmentation: a file's record types after the
@@ -287,7 +332,10 @@ class ChunkAssembler:
         text = self.numbers.format(values, "int" if pixel else "fixed2", ((prompts.COORD_PREFIX.encode(), sep), (b"", prompts.COORD_SUFFIX.encode() + tail)))
         js = self.numbers.format(values, "int" if pixel else "json6", ((b"[", b", "), (b"", b"]" + b", ")))
         pool, text_ids, json_ids = _coordinate_pool(text, js, values.size)
-        coords = _Coordinates(ctx, peds, local.reshape(members.shape), row0, pool, 0, text_ids, json_ids)
+        segments = None
+        if aug.count == 1 and not (aug.flip[0] or aug.swap[0] or aug.reverse[0] or np.any(aug.shift)):
+            pool, segments = self._with_segments(pool, text_ids, json_ids, row0, ctx.obs_len, ctx.obs_len + ctx.pred_len)
+        coords = _Coordinates(ctx, peds, local.reshape(members.shape), row0, pool, 0, text_ids, json_ids, segments)
         if aug.count == 1:
             # The six record types visit the same chunks in turn: keep the first ones that fit
             # (evicting would miss every time on that cyclic pattern); forget other files' chunks.
@@ -296,6 +344,32 @@ class ChunkAssembler:
             if sum(c.pool.nbytes for c in self._cache.values()) + coords.pool.nbytes <= self.cache_bytes:
                 self._cache[key] = coords
         return coords
+
+    def _with_segments(self, pool: PoolData, text: _CoordPieces, js: _CoordPieces, row0: np.ndarray, obs_len: int, T: int) -> tuple[PoolData, _Segments]:
+        """``pool`` extended by the four trajectory segments of every pedestrian (identity augmentation:
+        one shift, no flip, so a value's pieces are ``2 * row + axis``)."""
+        U = row0.shape[0]
+        no_pool = PoolData(np.zeros(SLACK, dtype=np.uint8), np.zeros(0, dtype=np.int32), np.zeros(0, dtype=np.int32))
+        offset = (row0 * 2).astype(np.int32)[:, None]
+        size = pool.data.shape[0] - SLACK
+        blocks, starts, lengths = [pool.data[:size]], [pool.start], [pool.length]
+        first_ids = []
+        for pc, lo, hi in ((js, 0, obs_len), (js, obs_len, T), (text, 0, obs_len), (text, obs_len, T)):
+            pattern = _point_pattern(pc, np.zeros(1, dtype=np.int64), np.ones(1, dtype=np.int64), np.arange(lo, hi)[None, :], 2)
+            segment = Pieces(pool, no_pool, pattern.astype(np.int32), offset, np.zeros(pattern.shape[1], dtype=np.int32), 0)
+            data = self.kernel.to_array(segment)
+            length = pool.length[pattern + offset].sum(axis=1)
+            if int(length.sum()) != data.shape[0]:
+                raise TrajprepError("trajectory segments: written bytes differ from their pieces' lengths")
+            first_ids.append(pool.count + U * len(first_ids))
+            blocks.append(data)
+            starts.append((size + np.cumsum(length) - length).astype(np.int32))
+            lengths.append(length.astype(np.int32))
+            size += data.shape[0]
+        if size >= 1 << 31:
+            raise ValueError("a chunk's coordinate pool must stay below 2 GiB")
+        blocks.append(np.zeros(SLACK, dtype=np.uint8))
+        return PoolData(np.concatenate(blocks), np.concatenate(starts), np.concatenate(lengths)), _Segments(*first_ids)
 
     def pieces(self, ctx: FileContext, kind: str, start: int, stop: int) -> Pieces:
         """The pieces of the lines of type ``kind`` for targets ``start:stop`` (ids continue the file's count)."""
@@ -349,15 +423,20 @@ class ChunkAssembler:
 
         def points(u: np.ndarray, step: np.ndarray, pc: _CoordPieces, show: np.ndarray | None = None) -> None:
             """Two pieces per point of pedestrians ``u`` (n_t,) at ``step`` (A, L)."""
-            L = step.shape[1]
-            pattern = np.empty((A, 2 * L), dtype=np.int64)
-            pattern[:, 0::2] = pc.first + first_off[:, None] + step * per_step
-            pattern[:, 1::2] = pc.second + second_off[:, None] + step * per_step
-            pattern[:, -1] += pc.last - pc.second
             offset = row0[u] * per_step
             if show is not None:
                 offset = np.where(show, offset, -1)
-            block(pattern, offset)
+            block(_point_pattern(pc, first_off, second_off, step, per_step), offset)
+
+        segments = coords.segments if A == 1 else None
+
+        def trajectory(u: np.ndarray, segment: str, step: np.ndarray, pc: _CoordPieces, show: np.ndarray | None = None) -> None:
+            """The points of pedestrians ``u`` at ``step``: one segment piece each where there are segments."""
+            if segments is None:
+                points(u, step, pc, show)
+                return
+            ids = getattr(segments, segment) + u
+            per_target(ids if show is None else np.where(show, ids, -1))
 
         const(b'{"id": ')
         ids = self.numbers.integer(np.arange(start * A, stop * A) if kind == "forecast" else np.arange(start, stop))
@@ -373,9 +452,9 @@ class ChunkAssembler:
         per_target(pool.add_bytes([b"false", b"true"]) + ctx.non_linear[start:stop])
         u0 = local[:, 0]
         const(b', "obs_traj": [')
-        points(u0, obs_steps, js)
+        trajectory(u0, "obs_json", obs_steps, js)
         const(b'], "pred_traj": [')
-        points(u0, pred_steps, js)
+        trajectory(u0, "pred_json", pred_steps, js)
         head, tail = prompts.QUESTION_ANSWER_TEMPLATE.split("{context}")
         const(b'], "observation": "' + _json_text(head.format(question=prompts.question(kind, pred_len=pred_len))))
         captions = pool.add_bytes(ctx.captions) + ctx.target_scene[start:stop]
@@ -387,7 +466,7 @@ class ChunkAssembler:
             show = present[:, k]
             lead = "" if k == 0 else " "
             per_target(np.where(show, pool.add(_json_text(lead + hist_head.format(i=k) + prompts.TRAJ_PREFIX)), -1))
-            points(local[:, k], obs_steps, text, show)
+            trajectory(local[:, k], "obs_text", obs_steps, text, show)
             per_target(np.where(show, pool.add(_json_text(prompts.TRAJ_SUFFIX + hist_tail.format(obs_len=obs_len))), -1))
         if kind == "forecast" and ctx.variant.context:
             const(b" ")
@@ -396,7 +475,7 @@ class ChunkAssembler:
         if kind == "forecast":
             a_head, a_tail = prompts.ANSWERS["forecast"].split("{text}")
             const(_json_text(a_head.format(target=prompts.TARGET) + prompts.TRAJ_PREFIX))
-            points(u0, pred_steps, text)
+            trajectory(u0, "pred_text", pred_steps, text)
             const(_json_text(prompts.TRAJ_SUFFIX + a_tail.format(pred_len=pred_len)))
         elif kind == "destination":
             a_head, a_tail = prompts.ANSWERS["destination"].split("{coord}")

@@ -20,6 +20,7 @@ import json
 import platform
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Protocol
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -27,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from trajprep import __version__
-from trajprep.corpus.assemble import FileContext, file_context
+from trajprep.corpus.assemble import DeferredLabels, FileContext, file_context
 from trajprep.corpus.card import dataset_card
 from trajprep.corpus.inputs import SceneInfo, load_phase, store_captions
 from trajprep.corpus.kernel import compile_in_background
@@ -233,28 +234,40 @@ class Exporter:
                 results[v] = FileResult(names[v], True, entry["total_records"], entry["bytes"], 0.0)
         if not todo:
             return [results[v] for v in variants]
-        compile_in_background()
+        # Worker processes pay off for the 200x train files; a val/test file is built faster in-process,
+        # where its six record types reuse the same formatted coordinates.
+        jobs = self.options.jobs if spec.train else 1
+        if jobs == 1:
+            compile_in_background()  # (worker processes compile before they fork)
         phase = load_phase(self.store, spec.parts, train=spec.train, options=self.options.window)
         if phase.num_targets == 0:
             raise ExportError(f"{spec.fold} {spec.phase}: no window has {self.options.window.min_peds} pedestrians present for {self.options.window.seq_len} steps")
         labels = None
-        if any(v.multimodal for v in todo):
-            from labels import compute_labels
-
-            labels = compute_labels(phase.windows, phase.prompts, self.options.profile)
-        contexts = {v.name: file_context(phase, v, caption_texts, labels) for v in todo}
-        # Worker processes pay off for the 200x train files; a val/test file is built faster in-process,
-        # where its six record types reuse the same formatted coordinates.
-        runner = make_runner(contexts, self.options.jobs if spec.train else 1)
-        plans = {v: plan_chunks(v.name, contexts[v.name], runner.chunk_bytes) for v in todo}
-        progress.add_total(sum(c.records for v in todo for c in plans[v]))
+        helper = None
+        runner = None
         ok = False
         try:
+            if any(v.multimodal for v in todo):
+                from labels import compute_labels
+
+                if jobs == 1:
+                    # computed beside the first record types, which need no labels
+                    helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trajprep-labels")
+                    labels = DeferredLabels(helper.submit(compute_labels, phase.windows, phase.prompts, self.options.profile))
+                else:
+                    labels = compute_labels(phase.windows, phase.prompts, self.options.profile)
+            contexts = {v.name: file_context(phase, v, caption_texts, labels) for v in todo}
+            runner = make_runner(contexts, jobs)
+            plans = {v: plan_chunks(v.name, contexts[v.name], runner.chunk_bytes) for v in todo}
+            progress.add_total(sum(c.records for v in todo for c in plans[v]))
             for v in todo:
                 results[v] = self._write_file(spec, v, names[v], keys[v], contexts[v.name], plans[v], runner, progress)
             ok = True
         finally:
-            runner.close(abort=not ok)
+            if runner is not None:
+                runner.close(abort=not ok)
+            if helper is not None:
+                helper.shutdown(wait=True, cancel_futures=True)
         return [results[v] for v in variants]
 
     def _write_file(

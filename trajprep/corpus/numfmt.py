@@ -33,8 +33,9 @@ MINUS = 45
 DOT = 46
 # Beyond this the float's integer digits are not all exact after scaling; Python formats those.
 _FAST_LIMIT = 1e9
-# Integer parts up to this use a lookup table; larger ones are composed digit by digit.
-_INT_TABLE_LIMIT = 1 << 20
+# Integer parts of up to this many digits use a lookup table (kept per formatter); longer ones are
+# composed digit by digit.
+_INT_TABLE_DIGITS = 4
 _POW10 = np.array([10**i for i in range(19)], dtype=np.int64)
 
 
@@ -264,6 +265,7 @@ class NumberFormatter:
     """Formats arrays of numbers as the corpus writes them; keeps its fraction tables between calls."""
 
     _fractions: dict[tuple[int, bool, bytes], FractionTable] = field(default_factory=dict, repr=False)
+    _integers: dict[tuple[int, bytes, bytes], ByteColumn] = field(default_factory=dict, repr=False)
 
     def _fraction(self, places: int, trim: bool, suffix: bytes = b"") -> FractionTable:
         """``.ddd<suffix>`` for every ``places``-digit fraction (built once per formatter)."""
@@ -271,6 +273,13 @@ class NumberFormatter:
         if key not in self._fractions:
             self._fractions[key] = FractionTable.build(places, trim, suffix)
         return self._fractions[key]
+
+    def _integer_part(self, digits: int, prefix: bytes, suffix: bytes) -> ByteColumn:
+        """``prefix + [-]int + suffix`` for magnitudes below ``10**digits``: row ``neg * 10**digits + magnitude``."""
+        key = (digits, prefix, suffix)
+        if key not in self._integers:
+            self._integers[key] = _with_suffix(_with_prefix(_int_table(10**digits - 1), prefix), suffix)
+        return self._integers[key]
 
     def format(self, values: np.ndarray, style: str, affixes: Affixes = ((b"", b""),)) -> ByteColumn:
         """``prefix + text + suffix`` of each value, one block of ``len(values)`` rows per affix pair.
@@ -298,14 +307,21 @@ class NumberFormatter:
                 # repr switches to exponent notation below 1e-4 (a non-zero result under 100 millionths)
                 python = python | ((scaled > 0) & (scaled < 100))
         top = int(magnitude.max()) if n else 0
-        # an integer-part table pays off when it is not much larger than the input
-        table = _int_table(top) if top <= min(_INT_TABLE_LIMIT, 4 * n + 4096) else None
-        row = neg * (top + 1) + magnitude if table is not None else None
-        parts: list[tuple[ByteColumn, ByteColumn | None]] = []
+        # integer parts of up to _INT_TABLE_DIGITS digits from a table kept by the formatter, longer
+        # ones digit by digit
+        digits = len(str(top))
+        row = signed = None
+        if digits <= _INT_TABLE_DIGITS:
+            row = neg * 10**digits + magnitude
+        else:
+            signed = _signed_ints(magnitude, neg)
+        parts: list[tuple[ByteColumn, FractionTable | None]] = []
         for prefix, suffix in affixes:
-            ints = _with_prefix(_signed_ints(magnitude, neg) if table is None else table, prefix)
-            if frac is None:
-                ints = _with_suffix(ints, suffix)
+            int_suffix = suffix if frac is None else b""
+            if signed is None:
+                ints = self._integer_part(digits, prefix, int_suffix)
+            else:
+                ints = _with_suffix(_with_prefix(signed, prefix), int_suffix)
             parts.append((ints, self._fraction(places, style == "json6", suffix) if frac is not None else None))
         # integer parts right-aligned at one column, fractions left-aligned from it; rows are copied
         # as whole void items (one memcpy each) straight into place
