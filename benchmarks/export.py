@@ -9,7 +9,10 @@ counted once per process, so an over-estimate) and of the summed PSS (shared pag
 processes that map them: the tree's real footprint); ``ru_maxrss`` is the largest single process.
 The output directory is deleted after each run (case (b) writes ~11 GB).
 
-    python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--keep]
+    python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--repeat N] [--keep]
+
+Case (a) is short, so it runs 7 times (a fresh process each) and the median wall time is reported
+with the minimum and maximum; peak memory is the largest of the runs.
 
 Without ``--store`` an ETH/UCY store is ingested into a temporary directory first.
 """
@@ -21,6 +24,7 @@ import json
 import os
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -29,13 +33,40 @@ import time
 from pathlib import Path
 
 CASES = {
-    "a": {"folds": "univ", "phases": "test", "variants": "meter-multimodal", "paper": "42.8 s, 0.97 GB"},
-    "b": {"folds": "eth", "phases": "train", "variants": "meter-multimodal", "paper": "~27 min, ~30 GiB"},
+    "a": {"folds": "univ", "phases": "test", "variants": "meter-multimodal", "paper": "42.8 s, 0.97 GB", "repeat": 7},
+    "b": {"folds": "eth", "phases": "train", "variants": "meter-multimodal", "paper": "~27 min, ~30 GiB", "repeat": 1},
 }
 
 
+def _children(pid: int) -> list[int] | None:
+    """Direct children of ``pid`` from ``/proc/<pid>/task/*/children`` (None where the kernel lacks it)."""
+    out: list[int] = []
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{tid}/children") as fh:
+                out.extend(int(c) for c in fh.read().split())
+    except FileNotFoundError:
+        return None if not os.path.exists(f"/proc/{pid}") else out
+    except OSError:
+        return out
+    return out
+
+
 def _tree(pid: int) -> list[int]:
-    """pid and all its descendants."""
+    """pid and all its descendants (a walk down from pid: cheap enough to sample every 20 ms)."""
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        kids = _children(p)
+        if kids is None:
+            return _tree_by_scan(pid)
+        out.append(p)
+        todo.extend(kids)
+    return out
+
+
+def _tree_by_scan(pid: int) -> list[int]:
+    """pid and all its descendants, from every process's parent in /proc."""
     children: dict[int, list[int]] = {}
     for entry in os.listdir("/proc"):
         if not entry.isdigit():
@@ -92,6 +123,7 @@ def run_case(name: str, store: Path, jobs: int, keep: bool) -> dict:
     cmd = [sys.executable, "-m", "trajprep", "export", "--store", str(store), "--out", str(out), "--split", "leave-one-out",
            "--folds", case["folds"], "--phases", case["phases"], "--variants", case["variants"], "--jobs", str(jobs), "--no-progress"]
     try:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         sampler = Sampler(proc.pid)
@@ -107,13 +139,13 @@ def run_case(name: str, store: Path, jobs: int, keep: bool) -> dict:
         return {
             "case": name,
             "command": " ".join(cmd[1:]),
-            "wall_s": round(wall, 2),
+            "wall_s": round(wall, 3),
             "records": sum(f["total_records"] for f in files.values()),
             "bytes": sum(f["bytes"] for f in files.values()),
             "peak_rss_sum_mb": round(sampler.peak_rss / 1024, 1),
             "peak_pss_sum_mb": round(sampler.peak_pss / 1024, 1),
             "max_process_rss_mb": round(usage.ru_maxrss / 1024, 1),
-            "cpu_s": round(usage.ru_utime + usage.ru_stime, 1),
+            "cpu_s": round(usage.ru_utime + usage.ru_stime - before.ru_utime - before.ru_stime, 2),
             "paper": case["paper"],
             "load_avg_1min": os.getloadavg()[0],
             "out": str(out) if keep else None,
@@ -128,7 +160,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--store", type=Path, default=None)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--cases", default="a,b")
-    parser.add_argument("--keep", action="store_true", help="keep the output directories")
+    parser.add_argument("--keep", action="store_true", help="keep the output directory (of the last run)")
+    parser.add_argument("--repeat", type=int, default=0, help="runs per case, the median reported (default: a 7, b 1)")
     args = parser.parse_args(argv)
     tmp = None
     store = args.store
@@ -138,9 +171,24 @@ def main(argv: list[str] | None = None) -> None:
         subprocess.run([sys.executable, "-m", "trajprep", "ingest", "--out", str(store), "eth-ucy"], check=True, stdout=subprocess.DEVNULL)
     try:
         for name in args.cases.split(","):
-            r = run_case(name.strip(), store, args.jobs, args.keep)
+            name = name.strip()
+            repeat = args.repeat or CASES[name]["repeat"]
+            runs = [run_case(name, store, args.jobs, args.keep and i == repeat - 1) for i in range(repeat)]
+            walls = sorted(r["wall_s"] for r in runs)
+            r = dict(runs[-1])
+            r.update(
+                repeat=repeat,
+                wall_s=statistics.median(walls),
+                wall_min_s=walls[0],
+                wall_max_s=walls[-1],
+                peak_rss_sum_mb=max(x["peak_rss_sum_mb"] for x in runs),
+                peak_pss_sum_mb=max(x["peak_pss_sum_mb"] for x in runs),
+                max_process_rss_mb=max(x["max_process_rss_mb"] for x in runs),
+                cpu_s=statistics.median(x["cpu_s"] for x in runs),
+            )
+            spread = f" (median of {repeat}: min {walls[0]:.2f}, max {walls[-1]:.2f})" if repeat > 1 else ""
             print(
-                f"({r['case']}) {r['records']:,} records, {r['bytes'] / 1e9:.2f} GB: wall {r['wall_s']:.1f} s, "
+                f"({r['case']}) {r['records']:,} records, {r['bytes'] / 1e9:.2f} GB: wall {r['wall_s']:.2f} s{spread}, "
                 f"cpu {r['cpu_s']:.1f} s, peak RSS (tree sum) {r['peak_rss_sum_mb']:.0f} MB, "
                 f"peak PSS (tree sum) {r['peak_pss_sum_mb']:.0f} MB, largest process {r['max_process_rss_mb']:.0f} MB "
                 f"[paper: {r['paper']}; load avg {r['load_avg_1min']:.1f}]"

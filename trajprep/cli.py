@@ -4,12 +4,18 @@ from __future__ import annotations
 
 import gc
 import importlib
+import os
 import sys
 
-import click
+# trajprep's BLAS products are tiny (2x2 rotations, 3x3 homographies, 12x3 fits): OpenBLAS threads
+# would only spin between them, taking a core from the export's own threads. Set before numpy loads;
+# an explicit setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from trajprep import __version__
-from trajprep.errors import TrajprepError
+import click  # noqa: E402
+
+from trajprep import __version__  # noqa: E402
+from trajprep.errors import TrajprepError  # noqa: E402
 
 # command name = module in trajprep.commands -> name of the click command (or group) object it defines
 COMMANDS: dict[str, str] = {

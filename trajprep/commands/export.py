@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -26,21 +27,27 @@ class _Bar:
     """tqdm progress over records; the total grows as each phase is planned."""
 
     def __init__(self, enabled: bool | None) -> None:
-        from tqdm import tqdm
+        # the default, like tqdm's disable=None: only when stderr is a terminal (then tqdm is imported)
+        if enabled is None:
+            enabled = sys.stderr.isatty()
+        self._bar = None
+        if enabled:
+            from tqdm import tqdm
 
-        # tqdm's disable=None: only when stderr is a terminal
-        disable = None if enabled is None else not enabled
-        self._bar = tqdm(total=0, unit="rec", unit_scale=True, desc="export", disable=disable, dynamic_ncols=True)
+            self._bar = tqdm(total=0, unit="rec", unit_scale=True, desc="export", dynamic_ncols=True)
 
     def add_total(self, records: int) -> None:
-        self._bar.total = (self._bar.total or 0) + records
-        self._bar.refresh()
+        if self._bar is not None:
+            self._bar.total = (self._bar.total or 0) + records
+            self._bar.refresh()
 
     def update(self, records: int) -> None:
-        self._bar.update(records)
+        if self._bar is not None:
+            self._bar.update(records)
 
     def close(self) -> None:
-        self._bar.close()
+        if self._bar is not None:
+            self._bar.close()
 
 
 @click.command("export")

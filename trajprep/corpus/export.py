@@ -15,9 +15,8 @@ stopped.
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import json
-import platform
+import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -135,12 +134,18 @@ def _sha(obj: object) -> str:
 
 
 def versions() -> dict[str, str]:
-    out = {"trajprep": __version__, "python": platform.python_version(), "numpy": np.__version__}
+    out = {"trajprep": __version__, "python": sys.version.split()[0], "numpy": np.__version__}
     # the installed version, without importing llvmlite (the piece loop imports it only when used)
-    try:
-        out["llvmlite"] = importlib.metadata.version("llvmlite")
-    except importlib.metadata.PackageNotFoundError:
-        out["llvmlite"] = "none"
+    loaded = sys.modules.get("llvmlite")
+    if loaded is not None:
+        out["llvmlite"] = loaded.__version__
+    else:
+        import importlib.metadata
+
+        try:
+            out["llvmlite"] = importlib.metadata.version("llvmlite")
+        except importlib.metadata.PackageNotFoundError:
+            out["llvmlite"] = "none"
     return out
 
 

@@ -17,13 +17,11 @@ from __future__ import annotations
 import gzip
 import hashlib
 import io
-import multiprocessing
 import os
 from collections import deque
 from collections.abc import Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import shared_memory
 from pathlib import Path
 from types import TracebackType
 
@@ -36,6 +34,8 @@ from trajprep.paths import atomic_path
 CHUNK_BYTES = 16 << 20          # aim per chunk in a worker (a chunk is whole targets)
 INLINE_CHUNK_BYTES = 16 << 20   # in-process: small enough that building and writing overlap (see InlineRunner)
 INLINE_CACHE_BYTES = 192 << 20
+INLINE_BUFFERS = 3                # output buffers in flight in-process (building, hashing, writing)
+INLINE_BUFFER_BYTES = 24 << 20    # each holds a whole chunk, usually
 SLOT_BYTES = 40 << 20           # one shared-memory slot; a larger chunk overflows through the pipe
 RECORD_BYTES_ESTIMATE = 2048    # a forecast line with 5 pedestrians in metres is ~1.8 kB
 COMPRESSORS: dict[str, str] = {"zstd": ".zst", "gzip": ".gz"}
@@ -149,6 +149,16 @@ class FileSink:
         self._content_size += view.nbytes
         return offset
 
+    def write_at(self, data, offset: int) -> None:
+        """Plain files: ``pwrite`` bytes (already passed to :meth:`absorb`) at ``offset``."""
+        if not self.plain:
+            raise ExportError("only plain files are written by offset")
+        view = memoryview(data)
+        fd = self._handle.fileno()
+        done = 0
+        while done < view.nbytes:
+            done += os.pwrite(fd, view[done:], offset + done)
+
     def write(self, data) -> None:
         """Hash, compress (if asked) and write the next bytes."""
         view = memoryview(data)
@@ -183,11 +193,13 @@ class FileSink:
 
 
 class InlineRunner:
-    """Builds and writes every chunk in this process, on two threads.
+    """Builds and writes every chunk in this process, on three threads.
 
-    The calling thread makes each chunk's pieces (numpy) and copies them out (the compiled loop)
-    while a helper thread hashes and writes the previous chunk: the compiled loop, hashlib and file
-    writes all release the GIL, so the two overlap on two cores. At most three chunks are in memory.
+    The calling thread makes each chunk's pieces (numpy) and copies them out (the compiled loop) into
+    one of :data:`INLINE_BUFFERS` reused buffers, while one helper thread hashes the previous
+    buffers in order and another ``pwrite``s them at their offsets (a compressed file: one helper
+    hashes, compresses and writes). The compiled loop, hashlib and file writes all release the GIL,
+    so they overlap on two cores; reusing the buffers spares the page faults of fresh memory.
     """
 
     chunk_bytes = INLINE_CHUNK_BYTES
@@ -195,24 +207,64 @@ class InlineRunner:
     def __init__(self, contexts: dict[str, FileContext]) -> None:
         self._contexts = contexts
         self._assembler = ChunkAssembler(cache_bytes=INLINE_CACHE_BYTES)
+        self._buffers: list[np.ndarray] = []
+
+    def _buffer(self, index: int, at_least: int = 0) -> np.ndarray:
+        while len(self._buffers) <= index:
+            self._buffers.append(np.empty(0, dtype=np.uint8))
+        if self._buffers[index].shape[0] < max(at_least, INLINE_BUFFER_BYTES):
+            self._buffers[index] = np.empty(max(at_least, INLINE_BUFFER_BYTES), dtype=np.uint8)
+        return self._buffers[index]
 
     def run(self, chunks: Sequence[Chunk], sink: FileSink) -> Iterator[Chunk]:
         """Write ``chunks`` into ``sink`` in order, yielding each chunk once written."""
-        # one writer thread: its queue keeps the writes in chunk order
-        with ThreadPoolExecutor(max_workers=1) as writer:
-            pending: tuple[Chunk, Future] | None = None
+        kernel = self._assembler.kernel
+        free = list(range(INLINE_BUFFERS))
+        parts: deque[tuple[Chunk | None, list[Future], int]] = deque()  # oldest first
+        offset = 0
+
+        def finish_oldest() -> Chunk | None:
+            chunk, futures, index = parts.popleft()
+            for f in futures:
+                f.result()
+            free.append(index)
+            return chunk
+
+        # single-threaded executors keep the hashing (and the compressed stream) in order
+        with ThreadPoolExecutor(max_workers=1) as hasher, ThreadPoolExecutor(max_workers=1) as writer:
             for chunk in chunks:
-                data = self._assembler.chunk(self._contexts[chunk.key], chunk.kind, chunk.start, chunk.stop)
-                if pending is not None:
-                    pending[1].result()
-                    yield pending[0]
-                pending = (chunk, writer.submit(sink.write, data))
-            if pending is not None:
-                pending[1].result()
-                yield pending[0]
+                pieces = self._assembler.pieces(self._contexts[chunk.key], chunk.kind, chunk.start, chunk.stop)
+                row, room = 0, 0
+                while True:
+                    if not free:
+                        done = finish_oldest()
+                        if done is not None:
+                            yield done
+                    index = free.pop(0)
+                    buffer = self._buffer(index, room)
+                    next_row, size = kernel.write_into(pieces, buffer, row)
+                    if next_row == row and row < pieces.rows:  # one row longer than the buffer
+                        free.insert(0, index)
+                        room = 4 * buffer.shape[0]
+                        continue
+                    view = buffer[:size]
+                    if sink.plain:
+                        futures = [hasher.submit(sink.absorb, view), writer.submit(sink.write_at, view, offset)]
+                    else:
+                        futures = [hasher.submit(sink.write, view)]
+                    offset += size
+                    row, room = next_row, 0
+                    last = row >= pieces.rows
+                    parts.append((chunk if last else None, futures, index))
+                    if last:
+                        break
+            while parts:
+                done = finish_oldest()
+                if done is not None:
+                    yield done
 
     def close(self, abort: bool = False) -> None:
-        pass
+        self._buffers.clear()
 
 
 @dataclass
@@ -220,7 +272,7 @@ class _WorkerState:
     """What a pool worker holds: the files' contexts (inherited at fork), its slots, its assembler."""
 
     contexts: dict[str, FileContext]
-    slots: list[shared_memory.SharedMemory]
+    slots: list  # of multiprocessing.shared_memory.SharedMemory
     assembler: ChunkAssembler
 
 
@@ -230,6 +282,8 @@ _WORKER: list[_WorkerState] = []
 
 
 def _init_worker(contexts: dict[str, FileContext], slot_names: list[str], assembler: ChunkAssembler) -> None:
+    from multiprocessing import shared_memory
+
     slots = [shared_memory.SharedMemory(name=n) for n in slot_names]
     _WORKER.append(_WorkerState(contexts, slots, assembler))
 
@@ -270,6 +324,10 @@ class PoolRunner:
     def __init__(self, contexts: dict[str, FileContext], jobs: int, slot_bytes: int = SLOT_BYTES) -> None:
         if jobs < 2:
             raise ExportError("PoolRunner needs at least 2 jobs (use InlineRunner)")
+        # imported here: a val/test export never starts workers
+        import multiprocessing
+        from multiprocessing import shared_memory
+
         self._slots = [shared_memory.SharedMemory(create=True, size=slot_bytes) for _ in range(2 * jobs)]
         assembler = ChunkAssembler()
         assembler.kernel.warm_up()  # compile once here; the forked workers inherit the machine code
