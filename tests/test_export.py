@@ -15,10 +15,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from labels import compute_labels
-from trajprep.corpus.assemble import ChunkAssembler, file_context
+from trajprep.corpus.assemble import ChunkAssembler, file_context, position_table
 from trajprep.corpus.export import ExportOptions, Exporter, PhaseSpec, export_corpus, split_phases
 from trajprep.corpus.inputs import PhaseInput, SceneInfo, load_phase, store_captions
-from trajprep.corpus.numfmt import NumberFormatter
+from trajprep.corpus.numfmt import FractionTable, NumberFormatter
 from trajprep.corpus.reference import reference_lines
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.errors import SplitError
@@ -171,6 +171,56 @@ def test_number_formats_equal_python(values: list[float]) -> None:
     assert fmt.json6(x).texts() == [json.dumps(round(v, 6)) for v in x.tolist()]
     ints = np.round(x).astype(np.int64)
     assert fmt.integer(ints).texts() == [str(v) for v in ints.tolist()]
+
+
+def test_fraction_tables_cover_every_fraction() -> None:
+    """The composed fraction tables (two 1000-row tables, not one 10**6-row table) write every fraction as Python would."""
+    for places, trim, suffix in ((6, True, b"], "), (2, False, b", "), (5, True, b"")):
+        table = FractionTable.build(places, trim, suffix)
+        frac = np.arange(10**places)
+        out = np.zeros((frac.size, table.width), dtype=np.uint8)
+        length = np.zeros(frac.size, dtype=np.int64)
+        table.write(frac, out, length)
+        expected = [("." + ((str(f).zfill(places).rstrip("0") or "0") if trim else str(f).zfill(places))).encode() + suffix for f in range(10**places)]
+        assert [bytes(row[:n]) for row, n in zip(out, length.tolist())] == expected
+
+
+def test_each_track_row_is_formatted_once_and_a_wrong_row_table_falls_back() -> None:
+    """Overlapping windows share their track rows; a track_row that disagrees with the positions is not trusted."""
+    phase = random_phase(3, train=False)
+    w = phase.windows
+    T = w.traj.shape[1]
+    positions, first = position_table(w.traj, np.zeros((w.num_peds, 2)), w.track_row)
+    assert positions.shape[0] < w.num_peds * T  # shared rows
+    assert np.array_equal(positions[first[:, None] + np.arange(T)], w.traj)
+    wrong = w.track_row.copy()
+    wrong[1] = wrong[0] + 1  # claims the rows of another pedestrian-window, one step on
+    assert wrong[1] != w.track_row[1]
+    positions, first = position_table(w.traj, np.zeros((w.num_peds, 2)), wrong)
+    assert np.array_equal(first, np.arange(w.num_peds) * T)  # every window on its own rows
+    # windows that share rows must share a scene (flip centre)
+    centres = np.zeros((w.num_peds, 2))
+    centres[0] = 1.0
+    assert np.any(np.abs(w.track_row[1:] - w.track_row[0]) < T)  # window 0's first pedestrian walks on
+    _, first = position_table(w.traj, centres, w.track_row)
+    assert np.array_equal(first, np.arange(w.num_peds) * T)
+    tampered = type(w)(w.scene, w.frame, w.offsets, w.agent_id, w.traj, w.non_linear, w.obs_len, wrong)
+    phase = PhaseInput(tampered, phase.prompts, phase.window_scene, phase.scenes, False)
+    labels = compute_labels(phase.windows, phase.prompts, "lmtraj")
+    variant = Variant.parse("meter-multimodal")
+    assert assembled(phase, variant, labels, chunk=5) == "".join(reference_lines(phase, variant, CAPTIONS, labels)).encode()
+
+
+def test_in_process_writer_splits_chunks_over_small_buffers(eth_ucy_store: Path, shared_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The in-process writer with buffers smaller than a chunk (and than one record): same bytes as the paper's file."""
+    from trajprep.corpus import writer
+
+    monkeypatch.setattr(writer, "INLINE_BUFFER_BYTES", 700)  # a record line is ~1.5 kB: every buffer grows once
+    store = TrackStore.open(eth_ucy_store)
+    options = ExportOptions(variants=(Variant.parse("meter-multimodal"),), jobs=1)
+    Exporter(store, tmp_path, options).export(split_phases(store, "leave-one-out", ["eth"], ["test"]))
+    name = "eth-test-8-12-meter-multimodal.json"
+    assert sha256(tmp_path / name) == sha256(shared_root / "golden/eth-test" / name)
 
 
 # --------------------------------------------------------------------------- files: resume, atomic, compress

@@ -7,7 +7,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import polars as pl
@@ -141,6 +141,8 @@ def get_split(name: str) -> SplitSpec:
     return SPLITS[name]
 
 
-def split_tracks(store: TrackStore, part: SplitPart) -> pl.DataFrame:
-    """The tracks of one split part, sorted by (agent, frame)."""
-    return part.select(store.tracks(part.dataset, part.scene, part.subset))
+def split_tracks(store: TrackStore, part: SplitPart, columns: Sequence[str] | None = None) -> pl.DataFrame:
+    """The tracks of one split part, sorted by (agent, frame); ``columns``: only these (and ``frame``)."""
+    if columns is not None and "frame" not in columns:
+        columns = ("frame", *columns)
+    return part.select(store.tracks(part.dataset, part.scene, part.subset, columns))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -183,11 +184,19 @@ class TrackStore:
             raise StoreError(f"{self.root}: dataset {dataset!r} not ingested (have: {', '.join(self.datasets)})")
         return pl.scan_parquet(self.root / dataset_file(dataset))
 
-    def tracks(self, dataset: str, scene: str | None = None, subset: str | None = None) -> pl.DataFrame:
-        """Rows of one dataset (optionally one scene/subset), in (scene, subset, agent, frame) order."""
+    def tracks(self, dataset: str, scene: str | None = None, subset: str | None = None, columns: Sequence[str] | None = None) -> pl.DataFrame:
+        """Rows of one dataset (optionally one scene/subset), in (scene, subset, agent, frame) order;
+        ``columns``: only these (read from the file alone: far quicker than every column)."""
         lazy = self.scan(dataset)
         if scene is not None:
             lazy = lazy.filter(pl.col("scene") == scene)
         if subset is not None:
             lazy = lazy.filter(pl.col("subset") == subset)
-        return conform(lazy.collect(), TRACK_SCHEMA)
+        schema = TRACK_SCHEMA
+        if columns is not None:
+            unknown = [c for c in columns if c not in TRACK_SCHEMA]
+            if unknown:
+                raise StoreError(f"no track column {', '.join(unknown)} (columns: {', '.join(TRACK_SCHEMA)})")
+            schema = {c: TRACK_SCHEMA[c] for c in columns}
+            lazy = lazy.select([c for c in columns if c in lazy.collect_schema()])
+        return conform(lazy.collect(), schema)

@@ -19,6 +19,9 @@ from trajprep.splits import SplitPart, split_tracks
 from trajprep.store import TrackStore
 from trajprep.windows import PromptSets, WindowOptions, Windows, concat_windows, prompt_sets, windows_from_tracks
 
+# The track columns the windows are made from (pixels come from the metres through the homography).
+WINDOW_COLUMNS: tuple[str, ...] = ("frame", "agent_id", "x", "y")
+
 # The paper seeds numpy's legacy RNG with 0 at the start of every train file and shuffles the
 # neighbours of each target in order.
 TRAIN_SHUFFLE_SEED = 0
@@ -114,7 +117,7 @@ def load_phase(
     window_scene: list[np.ndarray] = []
     for i, part in enumerate(parts):
         meta = store.scene(part.dataset, part.scene, part.subset)
-        w = windows_from_tracks(split_tracks(store, part), part.scene, options)
+        w = windows_from_tracks(split_tracks(store, part, WINDOW_COLUMNS), part.scene, options)
         windows.append(w)
         window_scene.append(np.full(w.num_windows, i, dtype=np.int64))
         size = None if meta.image_width is None or meta.image_height is None else (int(meta.image_width), int(meta.image_height))
