@@ -11,8 +11,8 @@ The output directory is deleted after each run (case (b) writes ~11 GB).
 
     python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--repeat N] [--keep]
 
-Case (a) is short, so it runs 7 times (a fresh process each) and the median wall time is reported
-with the minimum and maximum; peak memory is the largest of the runs.
+Case (a) is short, so it runs 7 times (a fresh process each, memory not sampled) and the median wall
+time is reported with the minimum and maximum; one more, sampled run gives its memory figures.
 
 Without ``--store`` an ETH/UCY store is ingested into a temporary directory first.
 """
@@ -117,7 +117,9 @@ class Sampler(threading.Thread):
             time.sleep(self.period)
 
 
-def run_case(name: str, store: Path, jobs: int, keep: bool) -> dict:
+def run_case(name: str, store: Path, jobs: int, keep: bool, sample: bool = True) -> dict:
+    """One run of the command; ``sample``: also sample the process tree's memory (reading another
+    process's ``smaps_rollup`` takes its memory-map lock, so timing runs go unsampled)."""
     case = CASES[name]
     out = Path(tempfile.mkdtemp(prefix=f"trajprep-bench-{name}-"))
     cmd = [sys.executable, "-m", "trajprep", "export", "--store", str(store), "--out", str(out), "--split", "leave-one-out",
@@ -127,11 +129,13 @@ def run_case(name: str, store: Path, jobs: int, keep: bool) -> dict:
         t0 = time.perf_counter()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         sampler = Sampler(proc.pid)
-        sampler.start()
+        if sample:
+            sampler.start()
         stdout, stderr = proc.communicate()
         wall = time.perf_counter() - t0
-        sampler.stop.set()
-        sampler.join()
+        if sample:
+            sampler.stop.set()
+            sampler.join()
         usage = resource.getrusage(resource.RUSAGE_CHILDREN)
         if proc.returncode != 0:
             raise SystemExit(f"case {name} failed ({proc.returncode}):\n{stdout}\n{stderr}")
@@ -155,6 +159,20 @@ def run_case(name: str, store: Path, jobs: int, keep: bool) -> dict:
             shutil.rmtree(out, ignore_errors=True)  # case (b) wrote ~11 GB
 
 
+def compile_sources() -> None:
+    """Byte-compile trajprep's packages first, as installing a wheel does: an editable install has no
+    ``.pyc`` files, and with ``PYTHONDONTWRITEBYTECODE`` set (as on this machine) every run would
+    otherwise compile ~90 ms of sources before doing anything."""
+    import compileall
+    import importlib.util
+
+    for name in ("trajprep", "labels", "captions"):
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.submodule_search_locations:
+            for folder in spec.submodule_search_locations:
+                compileall.compile_dir(folder, quiet=1)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--store", type=Path, default=None)
@@ -163,6 +181,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--keep", action="store_true", help="keep the output directory (of the last run)")
     parser.add_argument("--repeat", type=int, default=0, help="runs per case, the median reported (default: a 7, b 1)")
     args = parser.parse_args(argv)
+    compile_sources()
     tmp = None
     store = args.store
     if store is None:
@@ -173,17 +192,23 @@ def main(argv: list[str] | None = None) -> None:
         for name in args.cases.split(","):
             name = name.strip()
             repeat = args.repeat or CASES[name]["repeat"]
-            runs = [run_case(name, store, args.jobs, args.keep and i == repeat - 1) for i in range(repeat)]
+            if repeat == 1:
+                runs = [run_case(name, store, args.jobs, args.keep)]
+                memory = runs
+            else:
+                # timing runs unsampled, then one more run for the memory figures
+                runs = [run_case(name, store, args.jobs, False, sample=False) for _ in range(repeat)]
+                memory = [run_case(name, store, args.jobs, args.keep)]
             walls = sorted(r["wall_s"] for r in runs)
-            r = dict(runs[-1])
+            r = dict(memory[-1])
             r.update(
                 repeat=repeat,
                 wall_s=statistics.median(walls),
                 wall_min_s=walls[0],
                 wall_max_s=walls[-1],
-                peak_rss_sum_mb=max(x["peak_rss_sum_mb"] for x in runs),
-                peak_pss_sum_mb=max(x["peak_pss_sum_mb"] for x in runs),
-                max_process_rss_mb=max(x["max_process_rss_mb"] for x in runs),
+                peak_rss_sum_mb=max(x["peak_rss_sum_mb"] for x in memory),
+                peak_pss_sum_mb=max(x["peak_pss_sum_mb"] for x in memory),
+                max_process_rss_mb=max(x["max_process_rss_mb"] for x in runs + memory),
                 cpu_s=statistics.median(x["cpu_s"] for x in runs),
             )
             spread = f" (median of {repeat}: min {walls[0]:.2f}, max {walls[-1]:.2f})" if repeat > 1 else ""

@@ -6,8 +6,12 @@ cd "$(dirname "$0")/.."
 VENV=${TRAJPREP_VENV:-.venv}
 STAMP="$VENV/.trajprep-pyproject.sha256"
 want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+# An editable install leaves the sources uncompiled (and PYTHONDONTWRITEBYTECODE, where set, keeps
+# Python from caching them): compile them as a wheel install would, or every command pays ~0.1 s.
+compile_sources() { "$VENV/bin/python" -m compileall -q trajprep labels captions >/dev/null; }
 if [ -x "$VENV/bin/python" ] && [ "$(cat "$STAMP" 2>/dev/null)" = "$want" ] \
    && "$VENV/bin/python" -c "import trajprep, torch, pytest" 2>/dev/null; then
+  compile_sources
   exit 0
 fi
 [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
@@ -15,4 +19,5 @@ fi
 "$VENV/bin/python" -m pip install -q "torch==2.13.0" 2>&1 | grep -v "is ignored" || true
 "$VENV/bin/python" -m pip install -q -e ".[test]" 2>&1 | grep -v "is ignored" || true
 "$VENV/bin/python" -c "import trajprep, torch, pytest, llvmlite"
+compile_sources
 echo "$want" > "$STAMP"
