@@ -3,7 +3,7 @@
 A record line is a sequence of pieces (template text, a formatted number with its punctuation, a
 header); :class:`Pieces` holds a pool of them and, per record, the piece ids in line order. Writing
 copies ``pool[start[e] : start[e] + length[e]]`` for every id ``e``, row by row. With llvmlite (numba's
-code generator, a dependency) this is :mod:`trajprep.corpus._jit`, a loop of unaligned 8-byte copies
+code generator, a dependency) this is :mod:`trajprep.corpus._jit`, a loop of unaligned 16-byte copies
 JIT-compiled from LLVM IR; without it (or with ``TRAJPREP_NO_JIT=1``) the same bytes come from
 ``bytes.join``, several times slower.
 """

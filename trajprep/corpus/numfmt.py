@@ -15,9 +15,10 @@ The digits come from integer arithmetic on ``|v| * 10**d``. That product carries
 at most ``|v| * 10**d * 2**-53``, so the rounding direction is certain except within that distance of
 a half unit; those rare values (and exponent notation, huge values) are formatted by Python itself.
 
-Each row is two table lookups: the signed integer part, right-aligned (``"-12"``), then the fraction,
-left-aligned (``".3456"``), so the text is contiguous where they meet. The fraction table of
-:meth:`~NumberFormatter.json6` has one entry per 6-digit fraction; a formatter builds it once.
+Each row is table lookups: the signed integer part, right-aligned (``"-12"``), then the fraction,
+left-aligned (``".3456"``), so the text is contiguous where they meet. The 6-digit fractions of
+:meth:`~NumberFormatter.json6` come from two 1000-row tables (:class:`FractionTable`); a formatter
+builds its tables once.
 """
 
 from __future__ import annotations
