@@ -5,15 +5,17 @@ per-target header, caption and answer, and for each shown point two coordinate p
 ``(x, `` + ``y), `` in the prompt text, ``[x, `` + ``y], `` in the JSON arrays (the last point of a
 trajectory without the trailing ``, ``). A chunk of targets is built in four steps:
 
-1. **Values.** For the chunk's pedestrians, every coordinate an augmentation can produce (each shift,
-   flipped or not, per axis and step) is computed once with the paper's numeric types (float32 metres
-   shifted in place, float64 after a flip; int32 pixels) — :func:`coordinate_values`.
+1. **Values.** For the track rows the chunk's pedestrians cover (overlapping windows share rows:
+   :func:`position_table`), every coordinate an augmentation can produce (each shift, flipped or
+   not, per axis) is computed once with the paper's numeric types (float32 metres shifted in place,
+   float64 after a flip; int32 pixels) — :func:`coordinate_values`.
 2. **Pieces.** Each value is formatted once, vectorised (:mod:`trajprep.corpus.numfmt`), with its
-   punctuation, into a byte pool (:class:`trajprep.corpus.kernel.PiecePool`).
-3. **Index.** Per record, the piece ids in line order, as one (records, pieces) int32 matrix made by
-   broadcasting: an augmentation decides the steps shown (reversed or not), which axis comes first
-   (swapped or not) and which shift/flip variant of each value; absent prompt members map to the empty
-   piece.
+   punctuation, into a byte pool (:class:`trajprep.corpus.kernel.PiecePool`); without augmentation,
+   each pedestrian's trajectory segments are assembled once more into whole pieces (:class:`_Segments`).
+3. **Index.** Per record, the piece ids in line order, ``pattern[augmentation] + offset[target]``
+   (:class:`trajprep.corpus.kernel.Pieces`): an augmentation decides the steps shown (reversed or
+   not), which axis comes first (swapped or not) and which shift/flip variant of each value; absent
+   prompt members map to the empty piece.
 4. **Concatenation.** :class:`trajprep.corpus.kernel.PieceKernel` copies the pieces out in order.
 
 The result is exactly ``json.dumps(round_floats(record)) + "\\n"`` per record
