@@ -216,17 +216,6 @@ class PiecePool:
     def add(self, item: bytes) -> int:
         return self.add_bytes([item])
 
-    def add_views(self, first: int, length_change: int) -> int:
-        """The pieces of the block that starts at id ``first`` again, ``length_change`` bytes longer."""
-        at = first - self._first_id
-        for starts, lengths in zip(self._starts, self._lengths):
-            if at == 0:
-                if (lengths + length_change < 0).any():
-                    raise ValueError("a piece view cannot have a negative length")
-                return self._append(None, starts, lengths + length_change)
-            at -= starts.shape[0]
-        raise ValueError(f"no block of pieces starts at id {first}")
-
     def freeze(self) -> PoolData:
         if self._size >= 1 << 31:
             raise ValueError("a piece pool must stay below 2 GiB")

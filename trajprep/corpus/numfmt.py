@@ -90,29 +90,6 @@ def _int_table(limit: int) -> ByteColumn:
     return _signed_ints(mags, neg)
 
 
-def _small_digits(places: int, trim: bool, suffix: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """(10**places, places + len(suffix)) uint8 digits of 0..10**places-1 (zero-padded) + suffix, NUL after; lengths.
-
-    ``trim`` drops trailing zeros (0 keeps one digit). Only for small tables (built row by row in numpy).
-    """
-    count = 10**places
-    value = np.arange(count, dtype=np.int64)
-    digit = np.stack([(value // 10 ** (places - 1 - q)) % 10 for q in range(places)], axis=1).astype(np.uint8)
-    if trim:
-        zeros = np.zeros(count, dtype=np.int64)
-        for q in range(1, places):
-            zeros += value % 10**q == 0
-        ndig = np.where(value == 0, 1, places - zeros)
-    else:
-        ndig = np.full(count, places, dtype=np.int64)
-    out = np.zeros((count, places + len(suffix)), dtype=np.uint8)
-    out[:, :places] = np.where(np.arange(places)[None, :] < ndig[:, None], digit + ASCII_ZERO, 0)
-    rows = np.arange(count)
-    for j, ch in enumerate(suffix):
-        out[rows, ndig + j] = ch
-    return out, ndig + len(suffix)
-
-
 @dataclass(frozen=True)
 class FractionTable:
     """Writes ``.ddd<suffix>`` for fractions ``0 .. 10**places - 1`` from tables of at most 1000 rows.
