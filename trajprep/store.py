@@ -196,7 +196,8 @@ class TrackStore:
         if columns is not None:
             unknown = [c for c in columns if c not in TRACK_SCHEMA]
             if unknown:
-                raise StoreError(f"no track column {', '.join(unknown)} (columns: {', '.join(TRACK_SCHEMA)})")
+                raise StoreError(f"{self.root / dataset_file(dataset)}: no track column {', '.join(unknown)} (columns: {', '.join(TRACK_SCHEMA)})")
             schema = {c: TRACK_SCHEMA[c] for c in columns}
-            lazy = lazy.select([c for c in columns if c in lazy.collect_schema()])
+            stored = lazy.collect_schema()
+            lazy = lazy.select([c for c in columns if c in stored])
         return conform(lazy.collect(), schema)
