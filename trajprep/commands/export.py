@@ -61,6 +61,9 @@ class _Bar:
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes building chunks.")
 @click.option("--compress", type=click.Choice(list(COMPRESSORS)), default=None, help="Write .json.zst or .json.gz instead of .json.")
 @click.option("--min-peds", type=click.IntRange(min=1), default=None, help="Keep windows with at least this many pedestrians (default: 2, the paper's; trajnet: 1, every test trajectory).")
+@click.option("--tokenizer", "tokenizer_dir", type=click.Path(file_okay=False), default=None, help="Tokenizer directory the trainer config names (default: `tokenizer` beside --out).")
+@click.option("--use-slow-tokenizer/--use-fast-tokenizer", "use_slow_tokenizer", default=None, help="use_slow_tokenizer in the trainer config (default: slow on transformers 4.x, as the paper; fast on 5.x).")
+@click.option("--trainer-config/--no-trainer-config", default=True, show_default=True, help="Write lmtraj-config-<metric>.json for the paper's trainval.py.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: when stderr is a terminal).")
 def export(
     store: str,
@@ -73,6 +76,9 @@ def export(
     jobs: int,
     compress: str | None,
     min_peds: int | None,
+    tokenizer_dir: str | None,
+    use_slow_tokenizer: bool | None,
+    trainer_config: bool,
     progress: bool | None,
 ) -> None:
     """Write the LMTraj question-answering corpus of a split: every variant of every fold and phase.
@@ -84,7 +90,10 @@ def export(
     chosen = tuple(Variant.parse(n) for n in _names(variants)) or VARIANTS
     specs = split_phases(track_store, split, _names(folds) or None, _names(phases) or None)
     window = default_window(split) if min_peds is None else replace(default_window(split), min_peds=min_peds)
-    options = ExportOptions(variants=chosen, profile=profile, jobs=jobs, compress=compress, window=window, split=split)
+    options = ExportOptions(
+        variants=chosen, profile=profile, jobs=jobs, compress=compress, window=window, split=split,
+        trainer_config=trainer_config, tokenizer_dir=tokenizer_dir, use_slow_tokenizer=use_slow_tokenizer,
+    )
     bar = _Bar(progress)
     t0 = time.perf_counter()
     try:
@@ -97,3 +106,9 @@ def export(
         click.echo(f"{r.name}: {r.records:,} records, {r.bytes / 1e6:,.1f} MB ({state})")
     total = sum(r.bytes for r in written)
     click.echo(f"{len(written)} written, {len(results) - len(written)} skipped, {total / 1e9:.2f} GB in {time.perf_counter() - t0:.1f} s -> {out}")
+    if trainer_config:
+        from trajprep.corpus.trainer_config import layout_problem
+
+        problem = layout_problem(Path(out))
+        if problem:
+            click.echo(f"note: {problem}", err=True)

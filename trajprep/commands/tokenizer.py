@@ -39,6 +39,7 @@ def _print_rows(rows: list[dict[str, object]]) -> None:
 @click.option("--metric", type=click.Choice(METRICS), default=TrainOptions.metric, show_default=True, help="Which training file: metres or pixels.")
 @click.option("--variant", default=TrainOptions.variant, show_default=True, help="File name postfix after the metric.")
 @click.option("--no-numeric-split", is_flag=True, help="Do not pre-split numbers (the paper's code: numbers may merge with brackets and commas).")
+@click.option("--t5-sentinels", is_flag=True, help="Add T5's 100 <extra_id_*> sentinel tokens after the pieces (the paper's tokenizer has them: 1,224 + 100 ids).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Counting processes (default: one per core).")
 @click.option("--eval-file", type=click.Path(dir_okay=False), default=None, help="Corpus file to measure on (default: the fold's test file, else the first --eval-limit training records).")
 @click.option("--eval-limit", type=click.IntRange(min=1), default=20_000, show_default=True)
@@ -46,7 +47,7 @@ def _print_rows(rows: list[dict[str, object]]) -> None:
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def train(
     corpus: str, fold: str, models: tuple[str, ...], vocab_size: int, metric: str, variant: str,
-    no_numeric_split: bool, workers: int | None, eval_file: str | None, eval_limit: int, out: str, quiet: bool,
+    no_numeric_split: bool, t5_sentinels: bool, workers: int | None, eval_file: str | None, eval_limit: int, out: str, quiet: bool,
 ) -> None:
     """Train on the observation and forecast text of CORPUS/<fold>-train-8-12-<metric>-<variant>.json
     (or .json.zst / .json.gz) and write a Hugging Face tokenizer directory plus tokenizer_report.json."""
@@ -55,7 +56,7 @@ def train(
     chosen = list(MODEL_TYPES) if "all" in models else list(dict.fromkeys(models))
     if eval_file is not None and not Path(eval_file).is_file():
         raise MissingInputError(eval_file, "evaluation corpus file")
-    options = TrainOptions(vocab_size=vocab_size, metric=metric, variant=variant, numeric_split=not no_numeric_split)
+    options = TrainOptions(vocab_size=vocab_size, metric=metric, variant=variant, numeric_split=not no_numeric_split, t5_sentinels=t5_sentinels)
     result = train_tokenizers(
         Path(corpus), fold, Path(out), chosen, options, workers=workers, progress=not quiet,
         eval_file=Path(eval_file) if eval_file else None, eval_limit=eval_limit,
@@ -100,3 +101,26 @@ def report(tokenizer_dir: str, eval_file: str, eval_limit: int | None, as_json: 
         click.echo(json.dumps(row, indent=2))
     else:
         _print_rows([row])
+
+
+@tokenizer.command("check")
+@click.option("--config", "config_path", required=True, type=click.Path(dir_okay=False), help="Trainer config (`lmtraj-config-<metric>.json` from `trajprep export`).")
+@click.option("--fold", required=True, help="Fold the trainer will be run with (trainval.py --dataset).")
+@click.option("--records", type=click.IntRange(min=1), default=2000, show_default=True, help="Records of each file to tokenize.")
+def check(config_path: str, fold: str, records: int) -> None:
+    """Before training: load the config's tokenizer as the paper's trainer does on this transformers,
+    tokenize the fold's train and val files with its max lengths, and decode the val answers with the
+    configured branch (sp_model or batch_decode). Exit 2 on anything the trainer would trip over."""
+    from trajprep.tokenizer.check import TrainerConfigError, check_trainer_config
+
+    import transformers
+
+    r = check_trainer_config(Path(config_path), fold, records)
+    click.echo(
+        f"transformers {transformers.__version__}: {r.tokenizer_class} (use_slow_tokenizer {str(r.use_slow_tokenizer).lower()}); "
+        f"{r.records:,} records of {r.train_file.name}, {r.val_file.name}; longest prompt {r.longest_source} tokens, "
+        f"longest answer {r.longest_target}; {r.decode_mismatches} decode mismatches"
+    )
+    if r.problems:
+        raise TrainerConfigError(f"{config_path}: " + "; ".join(r.problems))
+    click.echo("ok")

@@ -85,6 +85,12 @@ class ExportOptions:
     compress: str | None = None
     window: WindowOptions = field(default_factory=WindowOptions)
     split: str = "custom"       # recorded in the manifest and the card
+    # The paper trainer's config (lmtraj-config-<metric>.json) beside the files: its tokenizer
+    # directory (default: ``tokenizer`` beside the corpus directory) and use_slow_tokenizer
+    # (default: what the installed transformers can run).
+    trainer_config: bool = True
+    tokenizer_dir: str | None = None
+    use_slow_tokenizer: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -221,8 +227,25 @@ class Exporter:
         results: list[FileResult] = []
         for spec in phases:
             results.extend(self._export_phase(spec, progress))
+        if self.options.trainer_config:
+            self._write_trainer_configs()
         self._write_manifest()
         return results
+
+    def _write_trainer_configs(self) -> None:
+        from trajprep.corpus import trainer_config as tc
+
+        tokenizer_dir = Path(self.options.tokenizer_dir) if self.options.tokenizer_dir else self.out.absolute().parent / "tokenizer"
+        version = tc.installed_transformers()
+        slow = self.options.use_slow_tokenizer
+        if slow is None:
+            slow = tc.default_use_slow_tokenizer(version)
+        configs = {}
+        for metric in dict.fromkeys(v.units for v in self.options.variants):
+            name = tc.CONFIG_NAME.format(metric=metric)
+            write_text_atomic(self.out / name, tc.config_text(tc.trainer_config(self.out, metric, tokenizer_dir, slow)))
+            configs[name] = {"metric": metric, "tokenizer_name": str(tokenizer_dir.absolute()), "use_slow_tokenizer": slow, "transformers": version}
+        self.manifest["trainer_configs"] = configs
 
     def _export_phase(self, spec: PhaseSpec, progress: Progress) -> list[FileResult]:
         variants = self.options.variants
@@ -315,6 +338,7 @@ class Exporter:
 
     def _write_manifest(self) -> None:
         files = dict(sorted(self.manifest.get("files", {}).items()))
+        previous = self.manifest
         self.manifest = {
             "format": CORPUS_FORMAT,
             "format_version": CORPUS_FORMAT_VERSION,
@@ -329,6 +353,8 @@ class Exporter:
             "versions": versions(),
             "files": files,
         }
+        if "trainer_configs" in previous:
+            self.manifest["trainer_configs"] = previous["trainer_configs"]
         write_text_atomic(self.out / MANIFEST, json.dumps(self.manifest, indent=2) + "\n")
         write_text_atomic(self.out / CARD, dataset_card(self.manifest))
 

@@ -13,7 +13,14 @@ Written by hand from the model's pieces (no ``transformers`` converter: it needs
   ``char`` → BPE without merges; ``word`` → WordLevel. Unknown characters become ``<unk>``; runs
   of them fuse into one, as in sentencepiece (``word`` excepted: WordLevel gives one ``<unk>`` per
   unknown word where sentencepiece fuses a run of unknown words);
-- post-processor: append ``</s>``, as ``T5Tokenizer`` does.
+- post-processor: append ``</s>``, as ``T5Tokenizer`` does;
+- optionally T5's 100 sentinels ``<extra_id_0..99>`` after the pieces, in T5's order
+  (``<extra_id_0>`` is the last id), as special added tokens.
+
+The directory is read by the paper's trainer through ``AutoTokenizer.from_pretrained(dir,
+use_fast=not use_slow_tokenizer)``; :func:`tokenizer_config` says which class each transformers
+version picks, and :func:`load_tokenizer` is the same call with a clear error (or a working
+``sp_model``) where the trainer's own call cannot work.
 """
 
 from __future__ import annotations
@@ -25,10 +32,15 @@ from pathlib import Path
 import sentencepiece as spm
 from tokenizers import AddedToken, Regex, Tokenizer, decoders, models, normalizers, pre_tokenizers, processors
 
+from trajprep.errors import TrajprepError
+
 PAD, EOS, UNK = "<pad>", "</s>", "<unk>"
 PAD_ID, EOS_ID, UNK_ID = 0, 1, 2
 SPM_FILE = "spiece.model"  # T5Tokenizer's file name: `T5Tokenizer.from_pretrained(dir)` finds it
 SPECIAL_TOKENS_MAP = {"eos_token": EOS, "unk_token": UNK, "pad_token": PAD}
+T5_SENTINELS = 100   # T5Tokenizer's default extra_ids (the paper's tokenizer has them: 1,224 + 100)
+# T5 takes no token_type_ids: a tokenizer that returns them crashes T5's forward (transformers 4.x).
+MODEL_INPUT_NAMES = ["input_ids", "attention_mask"]
 
 
 @dataclass(frozen=True)
@@ -64,8 +76,14 @@ def _bpe_merges(pieces: list[Piece]) -> list[tuple[str, str]]:
     return merges
 
 
-def build_tokenizer(model_proto: bytes, model_type: str) -> Tokenizer:
-    """The ``tokenizers`` equivalent of a sentencepiece model of type ``model_type``."""
+def sentinel_tokens(count: int) -> list[str]:
+    """``<extra_id_*>`` in id order: T5 numbers its sentinels from the end of the vocabulary."""
+    return [f"<extra_id_{i}>" for i in reversed(range(count))]
+
+
+def build_tokenizer(model_proto: bytes, model_type: str, sentinels: int = 0) -> Tokenizer:
+    """The ``tokenizers`` equivalent of a sentencepiece model of type ``model_type``, with
+    ``sentinels`` T5 ``<extra_id_*>`` tokens appended after its pieces."""
     pieces = spm_pieces(model_proto)
     if [p.text for p in pieces[:3]] != [PAD, EOS, UNK]:
         raise ValueError(f"expected {PAD}, {EOS}, {UNK} at ids 0-2, got {[p.text for p in pieces[:3]]}")
@@ -97,32 +115,107 @@ def build_tokenizer(model_proto: bytes, model_type: str) -> Tokenizer:
         single=f"$A {EOS}", pair=f"$A {EOS} $B {EOS}", special_tokens=[(EOS, EOS_ID)]
     )
     tokenizer.add_special_tokens([AddedToken(t, special=True, normalized=False) for t in (PAD, EOS, UNK)])
+    if sentinels:
+        tokenizer.add_special_tokens([AddedToken(t, special=True, normalized=False) for t in sentinel_tokens(sentinels)])
     return tokenizer
 
 
-def tokenizer_config() -> dict[str, object]:
-    """``tokenizer_config.json``: loads as ``PreTrainedTokenizerFast`` (over ``tokenizer.json``) on
-    transformers 4.x and 5.x; the T5Tokenizer-only keys make ``T5Tokenizer.from_pretrained(dir)``
-    (4.x) read ``spiece.model`` without extra ids and without the protobuf-only non-legacy path."""
-    return {
-        "tokenizer_class": "PreTrainedTokenizerFast",
+def _added_token(content: str) -> dict[str, object]:
+    return {"content": content, "lstrip": False, "normalized": False, "rstrip": False, "single_word": False, "special": True}
+
+
+def tokenizer_config(piece_count: int, sentinels: int = 0) -> dict[str, object]:
+    """``tokenizer_config.json`` for a sentencepiece model of ``piece_count`` pieces.
+
+    ``tokenizer_class`` is ``MT5Tokenizer`` on purpose. transformers 4.x resolves it to T5's pair
+    (``MT5Tokenizer`` *is* ``T5Tokenizer`` there): ``use_fast=True`` gives ``T5TokenizerFast`` over
+    ``tokenizer.json``, ``use_fast=False`` gives the sentencepiece-backed ``T5Tokenizer`` over
+    ``spiece.model`` (with ``sp_model``), same ids. transformers 5.x has no such class and falls
+    back to ``TokenizersBackend`` over ``tokenizer.json`` — which is what we want, because 5.x's
+    ``T5Tokenizer`` rebuilds a Unigram model and cannot load a BPE ``tokenizer.json``, and a
+    ``PreTrainedTokenizerFast`` in 4.x never gives the slow tokenizer the paper's configs ask for.
+    ``model_input_names`` keeps ``token_type_ids`` out of T5's forward; ``legacy`` avoids 4.x's
+    protobuf-only path; ``extra_ids`` must equal the sentinels in ``tokenizer.json``.
+    """
+    specials = [PAD, EOS, UNK]
+    decoder = {str(i): _added_token(t) for i, t in enumerate(specials)}
+    decoder.update({str(piece_count + i): _added_token(t) for i, t in enumerate(sentinel_tokens(sentinels))})
+    config: dict[str, object] = {
+        "tokenizer_class": "MT5Tokenizer",
         **SPECIAL_TOKENS_MAP,
+        "model_input_names": MODEL_INPUT_NAMES,
         "clean_up_tokenization_spaces": False,
-        "extra_ids": 0,
+        "extra_ids": sentinels,
         "legacy": True,
-        "added_tokens_decoder": {
-            str(i): {"content": t, "lstrip": False, "normalized": False, "rstrip": False, "single_word": False, "special": True}
-            for i, t in enumerate((PAD, EOS, UNK))
-        },
+        "added_tokens_decoder": decoder,
     }
+    if sentinels:
+        config["additional_special_tokens"] = [f"<extra_id_{i}>" for i in range(sentinels)]
+    return config
 
 
-def write_tokenizer_dir(directory: Path, model_proto: bytes, model_type: str) -> Tokenizer:
+def write_tokenizer_dir(directory: Path, model_proto: bytes, model_type: str, sentinels: int = 0) -> Tokenizer:
     """Write ``tokenizer.json``, ``tokenizer_config.json``, ``special_tokens_map.json`` and
     ``spiece.model`` into ``directory`` (an existing, empty staging directory)."""
-    tokenizer = build_tokenizer(model_proto, model_type)
+    tokenizer = build_tokenizer(model_proto, model_type, sentinels)
+    piece_count = spm.SentencePieceProcessor(model_proto=model_proto).get_piece_size()
     tokenizer.save(str(directory / "tokenizer.json"))
-    (directory / "tokenizer_config.json").write_text(json.dumps(tokenizer_config(), indent=2) + "\n", encoding="utf-8")
-    (directory / "special_tokens_map.json").write_text(json.dumps(SPECIAL_TOKENS_MAP, indent=2) + "\n", encoding="utf-8")
+    (directory / "tokenizer_config.json").write_text(json.dumps(tokenizer_config(piece_count, sentinels), indent=2) + "\n", encoding="utf-8")
+    special_map: dict[str, object] = dict(SPECIAL_TOKENS_MAP)
+    if sentinels:
+        special_map["additional_special_tokens"] = [f"<extra_id_{i}>" for i in range(sentinels)]
+    (directory / "special_tokens_map.json").write_text(json.dumps(special_map, indent=2) + "\n", encoding="utf-8")
     (directory / SPM_FILE).write_bytes(model_proto)
+    return tokenizer
+
+
+class TokenizerLoadError(TrajprepError):
+    """The tokenizer directory cannot serve the requested trainer setting on this transformers."""
+
+
+def transformers_major() -> int:
+    """The installed transformers' major version."""
+    import transformers
+
+    return int(transformers.__version__.split(".")[0])
+
+
+def recommended_use_slow_tokenizer() -> bool:
+    """The paper's setting (slow) where the installed transformers can give it (4.x), else fast."""
+    return transformers_major() < 5
+
+
+def load_tokenizer(directory: Path | str, use_slow_tokenizer: bool = False, *, attach_sp_model: bool = False):
+    """Load a trajprep tokenizer directory as the paper's trainer does
+    (``AutoTokenizer.from_pretrained(dir, use_fast=not use_slow_tokenizer)``), failing *here*, with the
+    config value to change, where that trainer would only fail at its first evaluation.
+
+    transformers 5.x ignores ``use_fast`` and has no sentencepiece-backed T5 tokenizer, so the slow
+    setting's ``tokenizer.sp_model`` does not exist: this raises :class:`TokenizerLoadError`, unless
+    ``attach_sp_model`` asks for ``spiece.model`` to be attached as ``sp_model`` (same ids as the
+    fast tokenizer; for trainers that call this function instead of ``AutoTokenizer``).
+
+    >>> tok = load_tokenizer("out/tokenizer", use_slow_tokenizer=False)   # doctest: +SKIP
+    """
+    from transformers import AutoTokenizer
+
+    directory = Path(directory)
+    if not (directory / "tokenizer.json").is_file():
+        raise TokenizerLoadError(f"{directory}: no tokenizer.json (train one with `trajprep tokenizer train`)")
+    tokenizer = AutoTokenizer.from_pretrained(str(directory), use_fast=not use_slow_tokenizer)
+    if use_slow_tokenizer and not hasattr(tokenizer, "sp_model"):
+        if not attach_sp_model:
+            import transformers
+
+            raise TokenizerLoadError(
+                f"{directory}: transformers {transformers.__version__} has no sentencepiece-backed T5 tokenizer, "
+                "so `use_slow_tokenizer: true` would fail at the trainer's first evaluation (tokenizer.sp_model); "
+                "set \"use_slow_tokenizer\": false in the trainer config (same ids), or use transformers 4.x"
+            )
+        tokenizer.sp_model = spm.SentencePieceProcessor(model_file=str(directory / SPM_FILE))
+    if list(tokenizer.model_input_names) != MODEL_INPUT_NAMES:
+        raise TokenizerLoadError(
+            f"{directory}: the tokenizer returns {list(tokenizer.model_input_names)}; T5 accepts only {MODEL_INPUT_NAMES} "
+            "(re-train it with this trajprep, or set \"model_input_names\" in tokenizer_config.json)"
+        )
     return tokenizer

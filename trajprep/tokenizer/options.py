@@ -16,6 +16,9 @@ class TrainOptions:
     metric: str = "meter"
     variant: str = "multimodal"
     numeric_split: bool = True
+    # T5's 100 <extra_id_*> sentinels after the pieces (the paper's tokenizer has them; span
+    # corruption pretraining needs them; LMTraj's QA fine-tuning never produces them).
+    t5_sentinels: bool = False
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)

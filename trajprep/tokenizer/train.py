@@ -220,7 +220,7 @@ def train_tokenizers(
             },
         }
         with atomic_dir(target) as staging:
-            tokenizer = hf.write_tokenizer_dir(staging, proto, model_type)
+            tokenizer = hf.write_tokenizer_dir(staging, proto, model_type, hf.T5_SENTINELS if options.t5_sentinels else 0)
             if sentences is not None:
                 report["evaluation"] = eval_source
                 report.update(evaluate_tokenizer(tokenizer, *sentences))
