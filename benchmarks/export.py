@@ -9,7 +9,11 @@ counted once per process, so an over-estimate) and of the summed PSS (shared pag
 processes that map them: the tree's real footprint); ``ru_maxrss`` is the largest single process.
 The output directory is deleted after each run (case (b) writes ~11 GB).
 
-    python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--repeat N] [--keep]
+    python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--repeat N] [--keep] [--floor]
+
+``--floor`` (after case b): the floor for durable writes — the same number of bytes written to the
+same filesystem by a plain loop of 16 MiB ``write`` calls and one ``fdatasync``, timed the same way —
+and the export's ratio to it (exports are durable: every file fsynced before its rename).
 
 Case (a) is short, so it runs 7 times (a fresh process each, memory not sampled) and the median wall
 time is reported with the minimum and maximum; one more, sampled run gives its memory figures.
@@ -159,6 +163,23 @@ def run_case(name: str, store: Path, jobs: int, keep: bool, sample: bool = True)
             shutil.rmtree(out, ignore_errors=True)  # case (b) wrote ~11 GB
 
 
+def write_floor(nbytes: int, near: Path, block: int = 16 << 20) -> float:
+    """Seconds to write ``nbytes`` (one random 16 MiB block repeated) and fdatasync them, in a file
+    beside ``near`` (same filesystem); the file is removed."""
+    data = os.urandom(block)
+    fd, name = tempfile.mkstemp(prefix="trajprep-bench-floor-", dir=near)
+    try:
+        t0 = time.perf_counter()
+        left = nbytes
+        while left > 0:
+            left -= os.write(fd, data[: min(block, left)])
+        os.fdatasync(fd)
+        return time.perf_counter() - t0
+    finally:
+        os.close(fd)
+        os.unlink(name)
+
+
 def compile_sources() -> None:
     """Byte-compile trajprep's packages first, as installing a wheel does: an editable install has no
     ``.pyc`` files, and with ``PYTHONDONTWRITEBYTECODE`` set (as on this machine) every run would
@@ -180,6 +201,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--cases", default="a,b")
     parser.add_argument("--keep", action="store_true", help="keep the output directory (of the last run)")
     parser.add_argument("--repeat", type=int, default=0, help="runs per case, the median reported (default: a 7, b 1)")
+    parser.add_argument("--floor", action="store_true", help="also time a plain write+fdatasync of case b's bytes on the same disk")
     args = parser.parse_args(argv)
     compile_sources()
     tmp = None
@@ -219,6 +241,10 @@ def main(argv: list[str] | None = None) -> None:
                 f"[paper: {r['paper']}; load avg {r['load_avg_1min']:.1f}]"
             )
             print(json.dumps(r))
+            if args.floor and name == "b":
+                floor = write_floor(r["bytes"], Path(tempfile.gettempdir()))
+                print(f"(b floor) plain write + fdatasync of {r['bytes'] / 1e9:.2f} GB on the same disk: {floor:.2f} s; "
+                      f"durable export / floor = {r['wall_s'] / floor:.2f}")
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

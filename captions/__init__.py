@@ -7,12 +7,16 @@ What the exporter calls (``store`` is a store directory or an open :class:`trajp
     caption_for(store, dataset: str, scene: str, subset: str, *, source: str | None = None) -> str
     caption_table(store, datasets=None, *, source=None) -> polars.DataFrame
         # dataset, scene, subset, caption, origin ("captions.parquet" or the caption file read)
+    scene_captions(store, keys: Iterable[tuple[str, str, str]], *, source=None) -> dict[key, str]
+        # exactly these scenes (the exporter's call)
 
 Each reads ``STORE/captions.parquet`` (written by ``trajprep caption``) for the datasets it has rows
 for, and falls back to the caption files beside the scene images (``eth-ucy/image/<group>_caption.txt``;
 ``<prefix>caption_<source>.txt`` for ``source`` chatgpt4/minigpt2/minigpt4) for the others. A scene
-without a caption raises :class:`captions.errors.MissingCaptionError` — never an empty string. Texts are
-returned exactly as stored (the published BLIP-2 files byte for byte).
+without a caption raises :class:`captions.errors.MissingCaptionError` — never an empty string. A caption
+is served only for the image bytes the store holds for its scene (else
+:class:`captions.errors.StaleCaptionError`, naming the scenes and the ``trajprep caption`` to run).
+Texts are returned exactly as stored (the published BLIP-2 files byte for byte).
 
 Writing captions: :func:`captions.pipeline.caption_store` (``trajprep caption``); the model:
 :class:`captions.model.Captioner`; the cache: :mod:`captions.cache`. See ``docs/captions.md``.
@@ -22,15 +26,25 @@ Writing captions: :func:`captions.pipeline.caption_store` (``trajprep caption``)
 'a view of people walking on the snow covered ground.'
 """
 
-from captions.errors import CaptionError, CaptionModelError, MissingCaptionError, ModelNotFoundError
-from captions.store import caption_for, caption_table, load_captions
+from captions.errors import (
+    CaptionError,
+    CaptionModelError,
+    ImageChangedError,
+    MissingCaptionError,
+    ModelNotFoundError,
+    StaleCaptionError,
+)
+from captions.store import caption_for, caption_table, load_captions, scene_captions
 
 __all__ = [
     "CaptionError",
     "CaptionModelError",
+    "ImageChangedError",
     "MissingCaptionError",
     "ModelNotFoundError",
+    "StaleCaptionError",
     "caption_for",
     "caption_table",
     "load_captions",
+    "scene_captions",
 ]

@@ -5,7 +5,9 @@ cache *directory*), else ``$XDG_CACHE_HOME/trajprep/captions.parquet``, else
 ``~/.cache/trajprep/captions.parquet``.
 
 One row per (key, source): ``source`` is ``paper`` (a published text, see :mod:`captions.published`) or
-``computed``. Writers merge under an exclusive ``flock`` on ``<file>.lock`` and replace the file
+``computed``. A cache written before the key had ``dtype`` and ``weights`` is read with both empty (its
+computed rows then match no new request, as their numerics and weights are unknown; the published
+texts keep their digests). Writers merge under an exclusive ``flock`` on ``<file>.lock`` and replace the file
 atomically, so concurrent runs never lose each other's captions and a reader never sees half a file.
 
 >>> import tempfile, pathlib
@@ -38,6 +40,9 @@ CACHE_FILE = "captions.parquet"
 SOURCE_PAPER = "paper"
 SOURCE_COMPUTED = "computed"
 
+# Columns a cache written by an older trajprep may lack: read as "" (see the module docstring).
+LATER_COLUMNS = ("dtype", "weights")
+
 CACHE_SCHEMA: dict[str, pl.DataType] = {
     "key": pl.Utf8,            # CaptionKey.digest
     "image_sha256": pl.Utf8,
@@ -45,9 +50,11 @@ CACHE_SCHEMA: dict[str, pl.DataType] = {
     "revision": pl.Utf8,       # requested revision ("" = none given)
     "prompt": pl.Utf8,         # "" = no prompt
     "settings": pl.Utf8,       # GenerationSettings.to_json()
+    "dtype": pl.Utf8,          # resolved dtype of a computed caption ("" for a published text)
+    "weights": pl.Utf8,        # keys.weights_revision of the checkpoint ("" = unknown / published text)
     "source": pl.Utf8,         # paper | computed
     "caption": pl.Utf8,
-    "model_commit": pl.Utf8,   # hub commit the weights came from, when known
+    "model_commit": pl.Utf8,   # hub commit the weights came from, when known (informational)
     "software": pl.Utf8,       # e.g. "transformers 5.2 torch 2.9 cuda float16" for computed captions
     "image_path": pl.Utf8,     # an image this caption was made from (informational)
     "created_at": pl.Datetime("us", "UTC"),
@@ -87,6 +94,8 @@ class CacheEntry:
             "revision": self.key.revision,
             "prompt": self.key.prompt,
             "settings": self.key.settings,
+            "dtype": self.key.dtype,
+            "weights": self.key.weights,
             "source": self.source,
             "caption": self.caption,
             "model_commit": self.model_commit,
@@ -97,7 +106,9 @@ class CacheEntry:
 
     @classmethod
     def from_row(cls, row: dict) -> "CacheEntry":
-        key = CaptionKey(row["image_sha256"], row["model"], row["revision"], row["prompt"], row["settings"])
+        key = CaptionKey(
+            row["image_sha256"], row["model"], row["revision"], row["prompt"], row["settings"], row["dtype"] or "", row["weights"] or ""
+        )
         return cls(key, row["source"], row["caption"], row["model_commit"], row["software"], row["image_path"], row["created_at"])
 
 
@@ -115,6 +126,7 @@ class CaptionCache:
             table = pl.read_parquet(self.path)
         except Exception as exc:  # polars raises several exception types for a damaged file
             raise CaptionError(f"{self.path}: unreadable caption cache ({exc}); delete it to start over") from exc
+        table = table.with_columns([pl.lit("").alias(c) for c in LATER_COLUMNS if c not in table.columns])
         missing = set(CACHE_SCHEMA) - set(table.columns)
         if missing:
             raise CaptionError(f"{self.path}: not a caption cache (missing columns {sorted(missing)})")
@@ -139,6 +151,22 @@ class CaptionCache:
             if (digest, source) in self._entries:
                 return self._entries[(digest, source)]
         return None
+
+    def lookup_any_weights(self, key: CaptionKey) -> CacheEntry | None:
+        """A computed caption for ``key`` made with *any* weights: for when the weights cannot be
+        identified here (a local directory since deleted, a hub id not in the HF cache).
+
+        Returns the newest such entry when they all have the same text, else ``None`` (the weights
+        would decide, so the model is needed).
+        """
+        wanted = (key.image_sha256, key.model, key.revision, key.prompt, key.settings, key.dtype)
+        same = [
+            e for (_, source), e in self._entries.items()
+            if source == SOURCE_COMPUTED and (e.key.image_sha256, e.key.model, e.key.revision, e.key.prompt, e.key.settings, e.key.dtype) == wanted
+        ]
+        if not same or len({e.caption for e in same}) > 1:
+            return None
+        return max(same, key=lambda e: e.created_at)
 
     @contextlib.contextmanager
     def _locked(self) -> Iterator[None]:

@@ -23,3 +23,13 @@ class CaptionModelError(CaptionError):
 
 class MissingCaptionError(CaptionError):
     """A scene has no caption (no image, no caption file, no row in ``captions.parquet``, no published text)."""
+
+
+class StaleCaptionError(MissingCaptionError):
+    """A scene's caption was made for other image bytes than the store's image of it (a re-ingest with a
+    changed image, or a published caption file beside a replaced image): ``trajprep caption`` is due."""
+
+
+class ImageChangedError(CaptionError):
+    """A scene image no longer has the bytes the store recorded at ingest: ``trajprep ingest`` is due
+    before captioning (else the captions would describe an image the store does not hold)."""

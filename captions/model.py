@@ -18,11 +18,11 @@ from PIL import Image
 from transformers import AutoModelForImageTextToText, AutoProcessor
 
 from captions.errors import CaptionModelError, ModelNotFoundError
-from captions.keys import DEFAULT_MODEL, GenerationSettings
+from captions.keys import DEFAULT_MODEL, DTYPE_NAMES, GenerationSettings
 from captions.locate import ModelLocation, how_to_fix, locate_model
 from captions.postprocess import postprocess
 
-DTYPES: dict[str, torch.dtype] = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32}
+DTYPES: dict[str, torch.dtype] = {name: getattr(torch, name) for name in DTYPE_NAMES}  # one list with the cache keys
 
 
 def resolve_device(device: str | None) -> str:
@@ -35,7 +35,10 @@ def resolve_device(device: str | None) -> str:
 
 
 def resolve_dtype(dtype: str | None, device: str) -> torch.dtype:
-    """``None``/``auto``: float16 on CUDA (as the paper), float32 elsewhere (CPU half precision is slow and lossy)."""
+    """``None``/``auto``: float16 on CUDA (as the paper), float32 elsewhere (CPU half precision is slow and lossy).
+
+    The same rule as :func:`captions.keys.resolve_dtype_name`, which names the dtype in cache keys.
+    """
     if dtype in (None, "auto"):
         return torch.float16 if device.startswith("cuda") else torch.float32
     if dtype not in DTYPES:

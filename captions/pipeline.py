@@ -5,28 +5,37 @@
 (0, 5)
 
 Scenes sharing an image (same sha256) are captioned once. The model is loaded only when some image
-has no cached caption, so a full cache hit needs neither the weights nor torch. Every image is checked
-before the model loads, and ``STORE/captions.parquet`` is written only when every scene has a caption.
+has no cached caption, so a full cache hit needs no weights (and no torch, unless a computed caption
+must be looked up with ``--dtype auto --device auto``: which dtype that means depends on CUDA). Every
+image is checked before the model loads — present, readable, and still the bytes ``ingest`` recorded
+(else :class:`~captions.errors.ImageChangedError`: the store would get a caption for an image it does
+not hold) — and ``STORE/captions.parquet`` is written only when every scene has a caption.
+
+Lookup order for ``--source blip2``: a published text for the request (default model, no revision,
+no prompt, default settings; only with ``--dtype auto``, as its numerics and weights were not
+published), then a computed caption for the full key (with the resolved dtype and the weights'
+:func:`~captions.keys.weights_revision`; when the weights cannot be identified here, a computed
+caption for any weights, if they all agree).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import polars as pl
 from PIL import Image, UnidentifiedImageError
 
 from captions.cache import SOURCE_COMPUTED, SOURCE_PAPER, CacheEntry, CaptionCache, default_cache_path
-from captions.errors import CaptionError, MissingCaptionError
-from captions.keys import DEFAULT_MODEL, CaptionKey, GenerationSettings, model_identity
+from captions.errors import CaptionError, ImageChangedError, MissingCaptionError
+from captions.images import StoreImages
+from captions.keys import DEFAULT_MODEL, CaptionKey, GenerationSettings, model_identity, resolve_dtype_name, weights_revision
 from captions.locate import locate_model
 from captions.published import COMPUTABLE, SOURCES, check_source, published_captions
 from captions.store import STORE_CAPTIONS_SCHEMA, write_store_captions
 from trajprep.errors import InputFormatError, MissingInputError, StoreError
-from trajprep.paths import sha256_file
 from trajprep.store import Scene, TrackStore
 
 
@@ -91,16 +100,19 @@ def _check_request(source: str, model: str | None, revision: str | None, prompt:
 
 
 def _images(track_store: TrackStore, scenes: list[Scene]) -> dict[str, _Image]:
-    by_path: dict[Path, str] = {}
+    """The distinct images of ``scenes`` by sha256 of their bytes now; each must be what ingest recorded."""
+    store_images = StoreImages(track_store)
     images: dict[str, _Image] = {}
     for scene in scenes:
-        path = scene.image_path
-        if path not in by_path:
-            if not path.is_file():
-                raise MissingInputError(path, f"scene image of {scene.dataset}/{scene.scene}/{scene.subset}")
-            by_path[path] = sha256_file(path)
-        digest = by_path[path]
-        images.setdefault(digest, _Image(digest, path, [])).scenes.append(scene)
+        digest = store_images.on_disk(scene)  # MissingInputError naming the file and the scene
+        recorded = store_images.recorded(scene)
+        if recorded is not None and recorded != digest:
+            raise ImageChangedError(
+                f"{scene.image_path}: scene image of {scene.dataset}/{scene.scene}/{scene.subset} changed since it was ingested "
+                f"(the store recorded sha256 {recorded[:12]}, the file is {digest[:12]}); re-run "
+                f"`trajprep ingest --data {track_store.data_root} --out {track_store.root} {scene.dataset}`, then `trajprep caption`"
+            )
+        images.setdefault(digest, _Image(digest, scene.image_path, [])).scenes.append(scene)
     return images
 
 
@@ -160,10 +172,26 @@ def caption_store(
         digest: CaptionKey(digest, model_key, revision or "", prompt or "", settings.to_json()) for digest in images
     }
     found: dict[str, CacheEntry] = {}
-    if not recompute:
+    if not recompute and (source != COMPUTABLE or dtype in (None, "auto")):
+        # A published text stands for its configuration whatever the local dtype and weights (the paper
+        # recorded neither); an explicitly chosen dtype asks for those numerics, so it is computed.
         for digest, key in keys.items():
-            if (hit := caption_cache.lookup(key)) is not None:
+            if (hit := caption_cache.lookup(key, (SOURCE_PAPER,))) is not None:
                 found[digest] = hit
+    pending = [d for d in images if d not in found]
+    dtype_name = ""
+    if pending and source == COMPUTABLE:
+        dtype_name = resolve_dtype_name(dtype, device)
+        weights = weights_revision(model, revision)
+        keys.update({d: replace(keys[d], dtype=dtype_name, weights=weights) for d in pending})
+        if not recompute:
+            for digest in pending:
+                key = keys[digest]
+                # Weights unknown here (deleted directory, hub id not in the HF cache): any weights'
+                # caption serves if they agree, so a full cache hit still needs no checkpoint.
+                hit = caption_cache.lookup(key, (SOURCE_COMPUTED,)) if weights else caption_cache.lookup_any_weights(key)
+                if hit is not None:
+                    found[digest] = hit
     todo = [images[d] for d in images if d not in found]
 
     if todo and source != COMPUTABLE:
@@ -182,12 +210,17 @@ def caption_store(
         from captions.model import Captioner  # torch + transformers: only when something must be computed
 
         captioner = Captioner.load(
-            model, revision=revision, device=device, dtype=dtype, prompt=prompt, settings=settings, location=location
+            model, revision=revision, device=device, dtype=dtype_name, prompt=prompt, settings=settings, location=location
         )
+        # Now the weights are on disk: the commit the hub served, or the directory's fingerprint.
+        weights = location.commit or weights_revision(model, revision)
         for batch in batches(todo, batch_size):
             texts = captioner.caption([open_image(i.path) for i in batch], names=[str(i.path) for i in batch])
             entries = [
-                CacheEntry(keys[i.sha256], SOURCE_COMPUTED, text, captioner.commit, captioner.software, _relative(i.path, track_store.data_root))
+                CacheEntry(
+                    replace(keys[i.sha256], weights=weights), SOURCE_COMPUTED, text, captioner.commit, captioner.software,
+                    _relative(i.path, track_store.data_root),
+                )
                 for i, text in zip(batch, texts)
             ]
             caption_cache.add(entries)  # after every batch: an interrupted run keeps what it computed
@@ -219,6 +252,8 @@ def caption_store(
                     "revision": entry.key.revision,
                     "prompt": entry.key.prompt,
                     "settings": entry.key.settings,
+                    "dtype": entry.key.dtype,
+                    "weights": entry.key.weights,
                     "model_commit": entry.model_commit,
                     "created_at": entry.created_at,
                 }
@@ -228,7 +263,7 @@ def caption_store(
     identical = different = 0
     if recompute:
         for digest, entry in computed.items():
-            paper = caption_cache.lookup(entry.key, (SOURCE_PAPER,))
+            paper = caption_cache.lookup(entry.key.published(), (SOURCE_PAPER,))
             if paper is not None:
                 identical += paper.caption == entry.caption
                 different += paper.caption != entry.caption

@@ -5,6 +5,12 @@ there falls back to the caption files beside its scene images (``<prefix>caption
 :func:`captions.published.caption_file`), read exactly as the paper read them. A scene without a caption
 raises :class:`~captions.errors.MissingCaptionError`: never an empty string.
 
+Captions follow the image: a caption is served only if it was made for the image bytes the store holds
+for the scene (:class:`captions.images.StoreImages`): a ``captions.parquet`` row's ``image_sha256``
+must equal it, and a published caption file is used only beside the image it was published for
+(:data:`captions.published.PAPER_IMAGES`). Otherwise :class:`~captions.errors.StaleCaptionError` names
+the scenes and the ``trajprep caption`` command that recaptions them.
+
 >>> load_captions("store")[("eth-ucy", "biwi_eth", "all")]                 # doctest: +SKIP
 'a view of people walking on the snow covered ground.'
 >>> caption_for("store", "eth-ucy", "crowds_zara03", "train")               # doctest: +SKIP
@@ -14,15 +20,19 @@ raises :class:`~captions.errors.MissingCaptionError`: never an empty string.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+import shlex
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import polars as pl
 
-from captions.errors import CaptionError, MissingCaptionError
-from captions.published import COMPUTABLE, caption_file, check_source, read_caption_file
-from trajprep.paths import atomic_path
-from trajprep.store import Scene, TrackStore
+from captions.errors import CaptionError, MissingCaptionError, StaleCaptionError
+from captions.images import StoreImages
+from captions.keys import DEFAULT_MODEL, GenerationSettings
+from captions.published import COMPUTABLE, caption_file, check_source, published_for, read_caption_file
+from trajprep.outputs import OutputDir
+from trajprep.store import Scene, TrackStore, open_store_output
 
 CAPTIONS_FILE = "captions.parquet"
 SceneKey = tuple[str, str, str]  # (dataset, scene, subset)
@@ -41,11 +51,16 @@ STORE_CAPTIONS_SCHEMA: dict[str, pl.DataType] = {
     "revision": pl.Utf8,
     "prompt": pl.Utf8,
     "settings": pl.Utf8,        # JSON of the explicit generation settings
+    "dtype": pl.Utf8,           # resolved dtype of a computed caption ("" for a published text)
+    "weights": pl.Utf8,         # the checkpoint's commit or directory fingerprint ("" = unknown / published)
     "model_commit": pl.Utf8,
     "created_at": pl.Datetime("us", "UTC"),
 }
 
+# Columns a captions.parquet written by an older trajprep lacks: read as null.
+LATER_COLUMNS = ("dtype", "weights")
 _MAX_LISTED = 8
+_SHOWN_HEX = 12  # digits of a sha256 shown in messages
 
 
 def _open(store: str | os.PathLike[str] | TrackStore) -> TrackStore:
@@ -61,6 +76,7 @@ def read_store_captions(store_root: Path) -> pl.DataFrame | None:
         table = pl.read_parquet(path)
     except Exception as exc:  # polars raises several exception types for a damaged file
         raise CaptionError(f"{path}: unreadable ({exc}); re-run `trajprep caption --store {store_root}`") from exc
+    table = table.with_columns([pl.lit(None, pl.Utf8).alias(c) for c in LATER_COLUMNS if c not in table.columns])
     missing = set(STORE_CAPTIONS_SCHEMA) - set(table.columns)
     if missing:
         raise CaptionError(f"{path}: not a captions table (missing columns {sorted(missing)})")
@@ -68,17 +84,24 @@ def read_store_captions(store_root: Path) -> pl.DataFrame | None:
 
 
 def write_store_captions(store_root: Path, rows: pl.DataFrame, replaced_datasets: Iterable[str]) -> Path:
-    """Replace the rows of ``replaced_datasets`` in ``STORE/captions.parquet`` by ``rows``, atomically."""
+    """Replace the rows of ``replaced_datasets`` in ``STORE/captions.parquet`` by ``rows``, atomically
+    and durably, under the store's lock and ownership ledger (:mod:`trajprep.outputs`)."""
     path = Path(store_root) / CAPTIONS_FILE
     replaced = set(replaced_datasets)
     if rows.filter(pl.col("caption").str.strip_chars() == "").height:
         raise CaptionError(f"{path}: refusing to write an empty caption")  # the pipeline never makes one
+    with open_store_output(Path(store_root)) as store_out:
+        return _merge_captions(store_out, path, rows, replaced)
+
+
+def _merge_captions(store_out: OutputDir, path: Path, rows: pl.DataFrame, replaced: set[str]) -> Path:
+    store_root = store_out.root
     old = read_store_captions(store_root)
     parts = [rows.select(list(STORE_CAPTIONS_SCHEMA)).cast(STORE_CAPTIONS_SCHEMA)]
     if old is not None:
         parts.insert(0, old.filter(~pl.col("dataset").is_in(sorted(replaced))).select(list(STORE_CAPTIONS_SCHEMA)).cast(STORE_CAPTIONS_SCHEMA))
     table = pl.concat(parts).sort("dataset", "scene", "subset")
-    with atomic_path(path) as tmp:
+    with store_out.atomic(CAPTIONS_FILE) as tmp:
         table.write_parquet(tmp, compression="zstd")
     return path
 
@@ -107,14 +130,94 @@ def caption_table(
     return _collect(track_store, scenes, source)
 
 
+@dataclass(frozen=True)
+class _Problem:
+    """Why one scene gets no caption, and the ``trajprep caption`` options that fix it."""
+
+    scene: str               # dataset/scene/subset
+    dataset: str
+    reason: str
+    stale: bool              # a caption exists, but for other image bytes
+    options: tuple[str, ...] = ()
+
+
+def _short(digest: str | None) -> str:
+    return "none" if digest is None else digest[:_SHOWN_HEX]
+
+
+def caption_options(row: dict) -> tuple[str, ...]:
+    """The ``trajprep caption`` options that make captions the way ``row`` (of captions.parquet) was made.
+
+    >>> caption_options({"captioner": "blip2", "model": "/m", "revision": "", "prompt": "", "settings": '{"num_beams":2}', "source": "computed", "dtype": "float32"})
+    ('--model', '/m', '--num-beams', '2', '--dtype', 'float32')
+    """
+    if row["captioner"] != COMPUTABLE:
+        return ("--source", row["captioner"])
+    options: list[str] = []
+    if row["model"] and row["model"] != DEFAULT_MODEL:
+        options += ["--model", row["model"]]
+    if row["revision"]:
+        options += ["--revision", row["revision"]]
+    if row["prompt"]:
+        options += ["--prompt", row["prompt"]]
+    for name, value in GenerationSettings.from_json(row["settings"] or "{}").to_kwargs().items():
+        options += [f"--{name.replace('_', '-')}", str(value)]
+    if row["source"] != "paper" and row.get("dtype"):
+        options += ["--dtype", row["dtype"]]  # the numerics of the caption being replaced
+    return tuple(options)
+
+
+def _commands(root: Path, problems: Sequence[_Problem]) -> str:
+    """One ``trajprep caption`` command per distinct set of options, for the datasets that need it."""
+    by_options: dict[tuple[str, ...], list[str]] = {}
+    for p in problems:
+        datasets = by_options.setdefault(p.options, [])
+        if p.dataset not in datasets:
+            datasets.append(p.dataset)
+    commands = []
+    for options, datasets in by_options.items():
+        args = ["trajprep", "caption", "--store", str(root), "--datasets", ",".join(datasets), *options]
+        commands.append("`" + " ".join(shlex.quote(a) for a in args) + "`")
+    return " and ".join(commands)
+
+
+def _listed(problems: Sequence[_Problem]) -> str:
+    """Scene names grouped by reason (scenes sharing an image share one), at most ``_MAX_LISTED`` names."""
+    groups: dict[str, list[str]] = {}
+    for p in problems:
+        groups.setdefault(p.reason, []).append(p.scene)
+    parts, shown = [], 0
+    for reason, names in groups.items():
+        if shown >= _MAX_LISTED:
+            break
+        take = names[: _MAX_LISTED - shown]
+        shown += len(take)
+        parts.append(f"{', '.join(take)} ({reason})")
+    more = len(problems) - shown
+    return "; ".join(parts) + (f"; ... {more} more" if more > 0 else "")
+
+
+def _raise(root: Path, problems: Sequence[_Problem]) -> None:
+    stale = [p for p in problems if p.stale]
+    missing = [p for p in problems if not p.stale]
+    parts = []
+    if stale:
+        parts.append(f"{len(stale)} scene(s) with a caption made for another image than the store's: {_listed(stale)}")
+    if missing:
+        parts.append(f"{len(missing)} scene(s) without a caption: {_listed(missing)}")
+    message = f"{root}: " + "; and ".join(parts) + f". Run {_commands(root, problems)} to caption them."
+    raise (StaleCaptionError if stale else MissingCaptionError)(message)
+
+
 def _collect(track_store: TrackStore, scenes: list[Scene], source: str | None) -> pl.DataFrame:
     stored = read_store_captions(track_store.root)
     stored_by_key: dict[SceneKey, dict] = {}
     if stored is not None:
         stored_by_key = {(r["dataset"], r["scene"], r["subset"]): r for r in stored.iter_rows(named=True)}
     stored_datasets = {k[0] for k in stored_by_key}
+    images = StoreImages(track_store)  # one per call: a file without an ingest record is hashed once
     out: list[dict[str, str]] = []
-    missing: list[str] = []
+    problems: list[_Problem] = []
     for scene in scenes:
         key = (scene.dataset, scene.scene, scene.subset)
         name = "/".join(key)
@@ -122,34 +225,46 @@ def _collect(track_store: TrackStore, scenes: list[Scene], source: str | None) -
             row = stored_by_key.get(key)
             if row is None:
                 no_image = "; the scene has no image" if scene.image_path is None else ""
-                missing.append(f"{name} (not in {CAPTIONS_FILE}{no_image})")
+                problems.append(_Problem(name, scene.dataset, f"not in {CAPTIONS_FILE}{no_image}", False))
             elif source is not None and row["captioner"] != source:
-                missing.append(f"{name} ({CAPTIONS_FILE} holds a {row['captioner']} caption, not {source})")
+                problems.append(_Problem(name, scene.dataset, f"{CAPTIONS_FILE} holds a {row['captioner']} caption, not {source}", False, ("--source", source)))
+            elif (current := images.sha256(scene)) != row["image_sha256"]:
+                now = "the store has no image for it" if scene.image_path is None else f"the store's {images.relative(scene.image_path)} is {_short(current)}"
+                reason = f"{CAPTIONS_FILE} caption made for image {_short(row['image_sha256'])}, {now}"
+                problems.append(_Problem(name, scene.dataset, reason, True, caption_options(row)))
             else:
                 out.append({"dataset": key[0], "scene": key[1], "subset": key[2], "caption": row["caption"], "origin": CAPTIONS_FILE})
             continue
-        text, problem, origin = _fallback(scene, source or COMPUTABLE)
+        text, problem, origin = _fallback(track_store, images, scene, source or COMPUTABLE)
         if text is None:
-            missing.append(f"{name} ({problem})")
+            problems.append(problem)
         else:
             out.append({"dataset": key[0], "scene": key[1], "subset": key[2], "caption": text, "origin": origin})
-    if missing:
-        listed = "; ".join(missing[:_MAX_LISTED]) + (f"; ... {len(missing) - _MAX_LISTED} more" if len(missing) > _MAX_LISTED else "")
-        raise MissingCaptionError(
-            f"{track_store.root}: {len(missing)} scene(s) without a caption: {listed}. "
-            f"Run `trajprep caption --store {track_store.root}` to caption them."
-        )
+    if problems:
+        _raise(track_store.root, problems)
     return pl.DataFrame(out, schema={"dataset": pl.Utf8, "scene": pl.Utf8, "subset": pl.Utf8, "caption": pl.Utf8, "origin": pl.Utf8})
 
 
-def _fallback(scene: Scene, source: str) -> tuple[str | None, str, str]:
+def _fallback(track_store: TrackStore, images: StoreImages, scene: Scene, source: str) -> tuple[str | None, _Problem | None, str]:
+    """The caption file beside the scene's image, if it was published for the image the store holds."""
+    name = f"{scene.dataset}/{scene.scene}/{scene.subset}"
+    options = () if source == COMPUTABLE else ("--source", source)
     if scene.image_path is None:
-        return None, f"no image, and no {CAPTIONS_FILE}", ""
+        return None, _Problem(name, scene.dataset, f"no image, and no {CAPTIONS_FILE}", False, options), ""
     path = caption_file(scene.image_path, source)
     try:
-        return read_caption_file(path), "", str(path)
+        text = read_caption_file(path)
     except MissingCaptionError as exc:
-        return None, str(exc), ""
+        return None, _Problem(name, scene.dataset, str(exc), False, options), ""
+    made_for = published_for(path, track_store.data_root)
+    if made_for is None:
+        # A caption file that is not one of the published ones: nothing says which image it describes.
+        return None, _Problem(name, scene.dataset, f"{path}: not a published caption, no record of which image it describes", False, options), ""
+    current = images.sha256(scene)
+    if current != made_for:
+        reason = f"{images.relative(path)} was published for image {_short(made_for)}, the store's {images.relative(scene.image_path)} is {_short(current)}"
+        return None, _Problem(name, scene.dataset, reason, True, options), ""
+    return text, None, str(path)
 
 
 def load_captions(
@@ -163,6 +278,23 @@ def load_captions(
     return {(r["dataset"], r["scene"], r["subset"]): r["caption"] for r in table.iter_rows(named=True)}
 
 
+def scene_captions(
+    store: str | os.PathLike[str] | TrackStore,
+    keys: Iterable[SceneKey],
+    *,
+    source: str | None = None,
+) -> dict[SceneKey, str]:
+    """``{(dataset, scene, subset): caption}`` for exactly these scenes, each checked against the store's
+    image of it; one error names every scene without a (current) caption. The exporter's entry point."""
+    if source is not None:
+        check_source(source)
+    track_store = _open(store)
+    wanted = list(dict.fromkeys(keys))
+    metas = [track_store.scene(*key) for key in wanted]  # StoreError if the store has no such scene
+    table = _collect(track_store, metas, source)
+    return {(r["dataset"], r["scene"], r["subset"]): r["caption"] for r in table.iter_rows(named=True)}
+
+
 def caption_for(
     store: str | os.PathLike[str] | TrackStore,
     dataset: str,
@@ -172,8 +304,4 @@ def caption_for(
     source: str | None = None,
 ) -> str:
     """The caption of one scene (``captions.parquet`` if it covers the dataset, else the caption file)."""
-    if source is not None:
-        check_source(source)
-    track_store = _open(store)
-    meta = track_store.scene(dataset, scene, subset)  # StoreError if the store has no such scene
-    return _collect(track_store, [meta], source)["caption"][0]
+    return scene_captions(store, [(dataset, scene, subset)], source=source)[(dataset, scene, subset)]

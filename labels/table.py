@@ -12,8 +12,8 @@ import polars as pl
 
 from labels.core import DIRECTIONS, Labels, compute_labels
 from labels.thresholds import LabelThresholds, get_profile
-from trajprep.paths import atomic_path
-from trajprep.store import TrackStore
+from trajprep.outputs import OutputDir
+from trajprep.store import TrackStore, open_store_output
 from trajprep.windows import PromptSets, Windows, phase_windows, prompt_sets
 
 LABELS_DIR = "labels"
@@ -76,9 +76,9 @@ def label_table(windows: Windows, prompts: PromptSets, labels: Labels) -> pl.Dat
     ).drop("prompt_size")
 
 
-def write_label_table(table: pl.DataFrame, path: Path) -> None:
-    """Write atomically: a reader sees the old file or the whole new one."""
-    with atomic_path(path) as tmp:
+def write_label_table(table: pl.DataFrame, store_out: OutputDir, path: Path) -> None:
+    """Write into the store atomically and durably: a reader sees the old file or the whole new one."""
+    with store_out.atomic(path.relative_to(store_out.root).as_posix()) as tmp:
         table.write_parquet(tmp, compression="zstd")
 
 
@@ -105,10 +105,11 @@ def run_label(
     """Label every (fold, phase) and write its table; returns (fold, phase, path, labels) in order."""
     th = get_profile(profile)
     done = []
-    for fold in folds:
-        for phase in phases:
-            windows, prompts, labels = label_phase(store, split, fold, phase, th)
-            path = label_path(store.root, split, th.name, fold, phase)
-            write_label_table(label_table(windows, prompts, labels), path)
-            done.append((fold, phase, path, labels))
+    with open_store_output(store.root) as store_out:
+        for fold in folds:
+            for phase in phases:
+                windows, prompts, labels = label_phase(store, split, fold, phase, th)
+                path = label_path(store.root, split, th.name, fold, phase)
+                write_label_table(label_table(windows, prompts, labels), store_out, path)
+                done.append((fold, phase, path, labels))
     return done

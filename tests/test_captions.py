@@ -242,6 +242,7 @@ def test_default_model_from_hf_cache_recompute(tmp_path: Path, eth_ucy_store: Pa
     assert (run.computed, run.from_cache, run.paper_identical, run.paper_different) == (5, 0, 0, 5)
     table = pl.read_parquet(store / "captions.parquet")
     assert set(table["source"]) == {"computed"} and set(table["model_commit"]) == {commit}
+    assert set(table["weights"]) == {commit} and set(table["dtype"]) == {"float32"}  # the snapshot's commit is in the key
     assert set(table["model"]) == {DEFAULT_MODEL}
     # Without --recompute the published text wins again (same key, source paper first).
     again = caption_store(store)
@@ -365,8 +366,10 @@ def test_cache_key_covers_every_field() -> None:
         CaptionKey("a" * 64, DEFAULT_MODEL, revision="main"),
         CaptionKey("a" * 64, DEFAULT_MODEL, prompt="a photo of"),
         CaptionKey("a" * 64, DEFAULT_MODEL, settings=GenerationSettings(num_beams=5).to_json()),
+        CaptionKey("a" * 64, DEFAULT_MODEL, dtype="float16"),
+        CaptionKey("a" * 64, DEFAULT_MODEL, weights="0" * 40),
     ]
-    assert len({base.digest, *(v.digest for v in variants)}) == 6
+    assert len({base.digest, *(v.digest for v in variants)}) == 8
     assert GenerationSettings.from_json(GenerationSettings(max_new_tokens=3, length_penalty=0.5).to_json()) == GenerationSettings(max_new_tokens=3, length_penalty=0.5)
     assert model_identity("models/../models/x") == "models/../models/x"  # hub-id-like: kept as written
     assert model_identity("./x") == str(Path("x").resolve())

@@ -23,6 +23,7 @@ from trajprep.corpus.reference import reference_lines
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.errors import SplitError
 from trajprep.splits import SplitPart
+from trajprep.outputs import TMP_PREFIX
 from trajprep.store import TrackStore
 from trajprep.windows import WindowOptions, build_windows, concat_windows, prompt_sets
 
@@ -287,16 +288,16 @@ def test_interrupted_export_leaves_no_partial_file_and_resumes(train_mini_store:
         Exporter(store, tmp_path, options).export([spec], _StopAfter(2))  # inside the second file
     names = sorted(p.name for p in tmp_path.iterdir())
     assert "hotel-train-8-12-meter-multimodal.json" not in names
-    assert not [n for n in names if n.endswith(".tmp")]
+    assert not [n for n in names if n.startswith(TMP_PREFIX)]
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert list(manifest["files"]) == ["hotel-train-8-12-meter.json"]
     if shm_before:
         assert set(os.listdir("/dev/shm")) <= shm_before  # the shared-memory slots are gone
-    (tmp_path / ".hotel-train-8-12-meter-multimodal.json.abc.tmp").write_bytes(b"left by a killed run")
+    (tmp_path / f"{TMP_PREFIX}hotel-train-8-12-meter-multimodal.json-1-abcd").write_bytes(b"left by a killed run")
     results = Exporter(store, tmp_path, options).export([spec])
     assert [r.skipped for r in results] == [True, False]
     assert sha256(tmp_path / "hotel-train-8-12-meter-multimodal.json") == TRAIN_MINI_SHA256["meter-multimodal"]
-    assert not list(tmp_path.glob(".*.tmp"))
+    assert not list(tmp_path.glob(f"{TMP_PREFIX}*"))
 
 
 @pytest.mark.parametrize("codec", ["zstd", "gzip"])
@@ -372,3 +373,22 @@ def test_cli_errors_are_one_line(eth_ucy_store: Path, cli, tmp_path: Path) -> No
     assert missing.returncode == 2 and "error:" in missing.stderr and "Traceback" not in missing.stderr
     with pytest.raises(SplitError):
         split_phases(TrackStore.open(eth_ucy_store), "trajnet")
+
+
+def test_piece_ids_out_of_range_are_refused_before_the_native_loop() -> None:
+    """The compiled loop indexes the pools without bounds checks: an id past the pools (or below 0)
+    is a ValueError from the range check, on both paths, never a read outside memory."""
+    from trajprep.corpus.kernel import PieceKernel, PiecePool, Pieces
+
+    first = PiecePool()
+    first.add_bytes([b"", b"ab"])
+    second = PiecePool(first.count)
+    second.add(b"c")
+    block = np.zeros(2, dtype=np.int32)
+    ok = Pieces(first.freeze(), second.freeze(), np.array([[1, 2]], dtype=np.int32), np.zeros((2, 1), dtype=np.int32), block, 0)
+    kernel = PieceKernel()
+    assert kernel.to_array(ok).tobytes() == b"abcabc"
+    for pattern, offset in (([[1, 3]], [[0], [0]]), ([[1, 2]], [[0], [5]]), ([[-2, 2]], [[0], [0]])):
+        bad = Pieces(first.freeze(), second.freeze(), np.array(pattern, dtype=np.int32), np.array(offset, dtype=np.int32), block, 0)
+        with pytest.raises(ValueError, match="outside the pools"):
+            kernel.to_array(bad)

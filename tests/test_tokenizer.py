@@ -14,7 +14,6 @@ from __future__ import annotations
 import gzip
 import json
 import re
-import shutil
 import subprocess
 import sys
 from collections import Counter
@@ -359,11 +358,18 @@ def test_benchmark_refuses_a_missing_corpus(tmp_path: Path) -> None:
     assert proc.returncode == 1 and "no training corpus" in proc.stderr
 
 
-def test_retraining_replaces_the_directory(eth_corpus: Path, tmp_path: Path, cli) -> None:
-    """Output is written atomically: a second run replaces the directory whole."""
+def test_retraining_replaces_only_its_own_files(eth_corpus: Path, tmp_path: Path, cli) -> None:
+    """A second run into a tokenizer directory replaces the files trajprep wrote (a char model
+    becomes a bpe model) and leaves a file it did not write; a foreign directory is refused."""
     out = tmp_path / "tok"
-    out.mkdir()
-    (out / "stale.txt").write_text("old")
     cli("tokenizer", "train", "--corpus", eth_corpus, "--fold", "eth", "--model", "char", "--out", out, "--quiet")
-    assert not (out / "stale.txt").exists() and (out / "tokenizer.json").is_file()
-    shutil.rmtree(out)
+    (out / "notes.txt").write_text("mine")
+    cli("tokenizer", "train", "--corpus", eth_corpus, "--fold", "eth", "--model", "bpe", "--out", out, "--quiet")
+    assert (out / "notes.txt").read_text() == "mine"
+    assert json.loads((out / REPORT_FILE).read_text())["model"] == "bpe"
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "stale.txt").write_text("old")
+    proc = cli("tokenizer", "train", "--corpus", eth_corpus, "--fold", "eth", "--model", "char", "--out", foreign, "--quiet", check=False)
+    assert proc.returncode == 2 and "not written by trajprep" in proc.stderr
+    assert sorted(p.name for p in foreign.iterdir()) == ["stale.txt"]

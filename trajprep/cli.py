@@ -49,25 +49,79 @@ class LazyGroup(click.Group):
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="trajprep")
-def cli() -> None:
+@click.option("--debug", is_flag=True, help="Show the traceback of an unexpected error (a bug).")
+def cli(debug: bool) -> None:
     """Turn pedestrian-trajectory datasets into the LMTraj question-answering corpus.
 
     Pipeline: ingest -> caption -> label -> export -> tokenizer train (-> eval, plot, stats).
     """
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that ``finally`` blocks remove temporary files."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+GROUPS = ("eval", "plot", "tokenizer")  # commands whose subcommand names the work
+
+
+def _command_name(args: list[str]) -> str:
+    words = [a for a in args if not a.startswith("-")]
+    return " ".join(["trajprep", *words[: 2 if words[:1] and words[0] in GROUPS else 1]])
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: trajprep's own errors print as one line (no traceback) and exit with status 2."""
+    """Entry point. trajprep's own errors and refused writes print one line and exit 2; Ctrl-C exits
+    130, SIGTERM 143 (temporary files removed on the way out); anything else is a bug: one line
+    naming the command (and the file, where known) and exit 1, the traceback with ``--debug``."""
+    import signal
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in args  # accepted anywhere on the line, not only before the command
+    args = [a for a in args if a != "--debug"]
+    signal.signal(signal.SIGTERM, _terminate)
     try:
-        cli.main(args=argv, prog_name="trajprep", standalone_mode=False)
+        cli.main(args=args, prog_name="trajprep", standalone_mode=False)
     except TrajprepError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)
-    except click.exceptions.Abort:
-        click.echo("aborted", err=True)
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        click.echo("interrupted", err=True)
         sys.exit(130)
+    except Terminated:
+        click.echo("terminated", err=True)
+        sys.exit(143)
     except click.ClickException as exc:
         exc.show()
         sys.exit(exc.exit_code)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    except OSError as exc:
+        from trajprep.outputs import WRITE_ERRORS
+
+        where = exc.filename or "?"
+        if exc.errno in WRITE_ERRORS or isinstance(exc, (FileNotFoundError, IsADirectoryError, NotADirectoryError)):
+            # the environment, not a bug: a full disk, a read-only mount, a permission, a vanished path
+            click.echo(f"error: {where}: {exc.strerror or exc}", err=True)
+            sys.exit(2)
+        _bug(args, exc, debug)
+    except Exception as exc:
+        _bug(args, exc, debug)
+
+
+def _bug(args: list[str], exc: Exception, debug: bool) -> None:
+    notes = "; ".join(getattr(exc, "__notes__", []) or [])
+    where = f" ({notes})" if notes else ""
+    if debug:
+        import traceback
+
+        traceback.print_exc()
+    click.echo(
+        f"error: {_command_name(args)}: unexpected {type(exc).__name__}: {exc}{where} -- this is a bug in trajprep; "
+        + ("the traceback is above" if debug else "re-run with --debug for the traceback"),
+        err=True,
+    )
+    sys.exit(1)

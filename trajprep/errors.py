@@ -2,11 +2,26 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 
 class TrajprepError(Exception):
     """Base class of every error trajprep raises on purpose (the CLI prints these without a traceback)."""
+
+
+@contextlib.contextmanager
+def processing(path: Path | str) -> Iterator[None]:
+    """Note on any unexpected exception (not a :class:`TrajprepError`) which file was being
+    processed, so that the CLI's one-line bug report can name it."""
+    try:
+        yield
+    except TrajprepError:
+        raise
+    except Exception as exc:
+        exc.add_note(f"while processing {path}")
+        raise
 
 
 class DataRootError(TrajprepError):
@@ -44,3 +59,20 @@ class StoreError(TrajprepError):
 
 class SplitError(TrajprepError):
     """An unknown split, fold or phase was requested, or a split refers to scenes not in the store."""
+
+
+class UnreadableInputError(TrajprepError):
+    """An input path exists but cannot be read as a file (a directory, a FIFO, no permission, I/O error)."""
+
+    def __init__(self, path: Path | str, what: str, reason: str) -> None:
+        self.path = Path(path)
+        self.what = what
+        self.reason = reason
+        super().__init__(f"{self.path}: cannot read {what}: {reason}")
+
+
+class SkippedInputWarning(UserWarning):
+    """A reader skipped a file that is not part of the dataset (e.g. ``.DS_Store`` in GCS ``Annotation/``).
+
+    Emitted with :func:`warnings.warn` (library code never prints); the CLI shows it on stderr.
+    """

@@ -6,8 +6,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from trajprep import __version__
+from trajprep.errors import processing
 from trajprep.readers import DATASETS, IngestOptions, get_reader
-from trajprep.store import MANIFEST, input_record, read_manifest, write_store
+from trajprep.store import MANIFEST, input_record, open_store_output, read_manifest, write_store
 
 
 @dataclass(frozen=True)
@@ -34,24 +35,28 @@ def ingest(
     out = Path(out)
     datasets = tuple(dict.fromkeys(datasets))
     readers = {name: get_reader(name) for name in datasets}
-    previous = None if overwrite or not (out / MANIFEST).is_file() else read_manifest(out)
-    hashes: dict[str, list[dict[str, str]]] = {}
-    todo: list[str] = []
-    unchanged: list[str] = []
-    for name, reader in readers.items():
-        hashes[name] = [input_record(p, data_root) for p in reader.inputs(data_root, options)]
-        old = previous["datasets"].get(name) if previous else None
-        same = (
-            old is not None
-            and previous.get("trajprep_version") == __version__
-            and old.get("inputs") == hashes[name]
-            and old.get("options") == options.to_dict()
+    with open_store_output(out, data_root) as od:
+        previous = None if overwrite or not od.owns(MANIFEST) or not (out / MANIFEST).is_file() else read_manifest(out)
+        hashes: dict[str, list[dict[str, str]]] = {}
+        todo: list[str] = []
+        unchanged: list[str] = []
+        for name, reader in readers.items():
+            hashes[name] = [input_record(p, data_root) for p in reader.inputs(data_root, options)]
+            old = previous["datasets"].get(name) if previous else None
+            same = (
+                old is not None
+                and previous.get("trajprep_version") == __version__
+                and old.get("inputs") == hashes[name]
+                and old.get("options") == options.to_dict()
+            )
+            (unchanged if same else todo).append(name)
+        if not todo:
+            return IngestResult(out, (), tuple(unchanged), previous)
+        produced = {}
+        for name in todo:
+            with processing(data_root / name):
+                produced[name] = readers[name].read(data_root, options)
+        manifest = write_store(
+            od, produced, data_root=data_root, options=options.to_dict(), input_hashes=hashes, fresh=overwrite
         )
-        (unchanged if same else todo).append(name)
-    if not todo:
-        return IngestResult(out, (), tuple(unchanged), previous)
-    produced = {name: readers[name].read(data_root, options) for name in todo}
-    manifest = write_store(
-        out, produced, data_root=data_root, options=options.to_dict(), input_hashes=hashes, fresh=overwrite
-    )
     return IngestResult(out, tuple(todo), tuple(unchanged), manifest)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 from trajprep.errors import DataRootError
+from trajprep.outputs import fsync_dir, fsync_file
 
 DATA_ENV = "TRAJPREP_DATA"
 
@@ -71,7 +71,10 @@ def current_umask() -> int:
 
 @contextlib.contextmanager
 def atomic_path(target: Path) -> Iterator[Path]:
-    """Yield a temporary path beside ``target``; rename it onto ``target`` only if the block succeeds.
+    """Yield a temporary path beside ``target``; rename it onto ``target`` only if the block succeeds
+    (durably: the file is fsynced before the rename, the directory after). For single files a user
+    names (``--json-out``, plot ``--out``); directories trajprep writes go through
+    :class:`trajprep.outputs.OutputDir`.
 
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
@@ -90,31 +93,12 @@ def atomic_path(target: Path) -> Iterator[Path]:
         if tmp.exists():
             # mkstemp creates 0600 files; give the result the permissions a plain open() would.
             os.chmod(tmp, 0o666 & ~current_umask())
+            fsync_file(tmp)  # the bytes reach the disk before the name does
         os.replace(tmp, target)
+        fsync_dir(target.parent)
     finally:
         if tmp.exists():
             tmp.unlink()
-
-
-@contextlib.contextmanager
-def atomic_dir(target: Path) -> Iterator[Path]:
-    """Yield a fresh temporary directory beside ``target``; on success it replaces ``target`` whole."""
-    target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
-    try:
-        yield tmp
-        os.chmod(tmp, 0o777 & ~current_umask())
-        if target.exists():
-            old = target.with_name(f".{target.name}.old-{os.getpid()}")
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp)
 
 
 def write_text_atomic(target: Path, text: str) -> None:

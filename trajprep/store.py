@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Sequence
@@ -17,8 +18,9 @@ import numpy as np
 import polars as pl
 
 from trajprep import __version__
-from trajprep.errors import StoreError
-from trajprep.paths import atomic_dir, sha256_file
+from trajprep.errors import StoreError, UnreadableInputError
+from trajprep.outputs import OutputDir
+from trajprep.paths import sha256_file
 from trajprep.readers.base import SourceTables
 from trajprep.schema import SCENE_SCHEMA, TRACK_SCHEMA, conform
 
@@ -36,11 +38,21 @@ def dataset_file(dataset: str) -> str:
 
 
 def input_record(path: Path, data_root: Path) -> dict[str, str]:
-    return {"path": str(path.relative_to(data_root)), "sha256": sha256_file(path)}
+    """The input's path under the data root and its sha256 (an unreadable file is a typed error)."""
+    try:
+        digest = sha256_file(path)
+    except OSError as exc:
+        raise UnreadableInputError(path, "input file", exc.strerror or str(exc)) from None
+    return {"path": str(path.relative_to(data_root)), "sha256": digest}
+
+
+def open_store_output(out: Path, data_root: Path | None = None) -> OutputDir:
+    """The store directory for writing (ownership ledger, exclusive lock; never inside the data)."""
+    return OutputDir(out, "store", protected={"the data root": data_root})
 
 
 def write_store(
-    out: Path,
+    out: Path | OutputDir,
     produced: dict[str, SourceTables],
     *,
     data_root: Path,
@@ -48,26 +60,28 @@ def write_store(
     input_hashes: dict[str, list[dict[str, str]]],
     fresh: bool = False,
 ) -> dict[str, object]:
-    """Write (or extend) the store at ``out`` atomically with the datasets in ``produced``.
+    """Write (or extend) the store at ``out`` with the datasets in ``produced``.
 
     Datasets already in the store and not in ``produced`` are kept as they are, unless ``fresh``.
+    Every new file is written and fsynced under a temporary name first; only when all are complete
+    are they renamed into place, and the manifest goes last, so an interrupted run leaves the old
+    store readable (its manifest still describes it). Files trajprep did not write are left alone.
     """
-    out = Path(out)
-    previous = read_manifest(out) if not fresh and (out / MANIFEST).is_file() else None
+    if not isinstance(out, OutputDir):
+        with open_store_output(Path(out), data_root) as od:
+            return write_store(od, produced, data_root=data_root, options=options, input_hashes=input_hashes, fresh=fresh)
+    od = out
+    root = od.root
+    previous = read_manifest(root) if not fresh and od.owns(MANIFEST) and (root / MANIFEST).is_file() else None
     datasets_meta: dict[str, object] = dict(previous["datasets"]) if previous else {}
-    with atomic_dir(out) as tmp:
-        (tmp / TRACKS_DIR).mkdir()
-        kept_scenes: list[pl.DataFrame] = []
-        if previous:
-            old_scenes = pl.read_parquet(out / SCENES)
-            for name in list(datasets_meta):
-                if name in produced:
-                    continue
-                os.link(out / dataset_file(name), tmp / dataset_file(name))
-                kept_scenes.append(old_scenes.filter(pl.col("dataset") == name))
+    kept_scenes: list[pl.DataFrame] = []
+    if previous:
+        old_scenes = pl.read_parquet(root / SCENES)
+        kept_scenes = [old_scenes.filter(pl.col("dataset") == name) for name in datasets_meta if name not in produced]
+    with contextlib.ExitStack() as pending:  # renames happen when every file is complete
         for name, tables in produced.items():
             tracks = tables.tracks.sort(["scene", "subset", "agent_id", "frame"])
-            tracks.write_parquet(tmp / dataset_file(name), compression="zstd", statistics=True)
+            tracks.write_parquet(pending.enter_context(od.atomic(dataset_file(name))), compression="zstd", statistics=True)
             datasets_meta[name] = {
                 "file": dataset_file(name),
                 "rows": tracks.height,
@@ -77,18 +91,21 @@ def write_store(
                 "options": options,
             }
             kept_scenes.append(tables.scenes)
-        for name in KEPT_ON_REINGEST:
-            if (out / name).is_file():
-                os.link(out / name, tmp / name)
         scenes = pl.concat([conform(s, SCENE_SCHEMA) for s in kept_scenes]).sort(["dataset", "scene", "subset"])
-        scenes.write_parquet(tmp / SCENES, compression="zstd")
-        manifest = {
-            "format_version": FORMAT_VERSION,
-            "trajprep_version": __version__,
-            "data_root": str(data_root),
-            "datasets": dict(sorted(datasets_meta.items())),
-        }
-        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+        scenes.write_parquet(pending.enter_context(od.atomic(SCENES)), compression="zstd")
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "trajprep_version": __version__,
+        "data_root": str(data_root),
+        "datasets": dict(sorted(datasets_meta.items())),
+    }
+    od.write_text(MANIFEST, json.dumps(manifest, indent=2) + "\n")
+    # Now stale: tracks of datasets dropped by `fresh`, and everything derived from tracks except
+    # the captions (keyed by image content).
+    current = {MANIFEST, SCENES, *KEPT_ON_REINGEST, *(dataset_file(d) for d in datasets_meta)}
+    for rel in od.owned():
+        if rel not in current:
+            od.remove(rel)
     return manifest
 
 

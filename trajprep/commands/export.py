@@ -11,7 +11,7 @@ import click
 
 from labels import PROFILES
 from trajprep.commands.common import store_option
-from trajprep.corpus.export import ExportOptions, Exporter, default_window, split_phases
+from trajprep.corpus.export import PLAIN_BYTES_PER_SECOND, ExportOptions, Exporter, default_window, split_phases
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.writer import COMPRESSORS
 from trajprep.splits import SPLITS
@@ -64,6 +64,8 @@ class _Bar:
 @click.option("--tokenizer", "tokenizer_dir", type=click.Path(file_okay=False), default=None, help="Tokenizer directory the trainer config names (default: `tokenizer` beside --out).")
 @click.option("--use-slow-tokenizer/--use-fast-tokenizer", "use_slow_tokenizer", default=None, help="use_slow_tokenizer in the trainer config (default: slow on transformers 4.x, as the paper; fast on 5.x).")
 @click.option("--trainer-config/--no-trainer-config", default=True, show_default=True, help="Write lmtraj-config-<metric>.json for the paper's trainval.py.")
+@click.option("--dry-run", is_flag=True, help="Print the plan (files, records, estimated bytes and time) and write nothing.")
+@click.option("--space-check/--no-space-check", default=True, show_default=True, help="Refuse before writing when the output filesystem lacks the estimated space.")
 @click.option("--progress/--no-progress", default=None, help="Progress bar (default: when stderr is a terminal).")
 def export(
     store: str,
@@ -79,6 +81,8 @@ def export(
     tokenizer_dir: str | None,
     use_slow_tokenizer: bool | None,
     trainer_config: bool,
+    dry_run: bool,
+    space_check: bool,
     progress: bool | None,
 ) -> None:
     """Write the LMTraj question-answering corpus of a split: every variant of every fold and phase.
@@ -93,13 +97,30 @@ def export(
     options = ExportOptions(
         variants=chosen, profile=profile, jobs=jobs, compress=compress, window=window, split=split,
         trainer_config=trainer_config, tokenizer_dir=tokenizer_dir, use_slow_tokenizer=use_slow_tokenizer,
+        dry_run=dry_run, space_check=space_check,
     )
-    bar = _Bar(progress)
+    bar = _Bar(progress and not dry_run)
     t0 = time.perf_counter()
+    exporter = Exporter(track_store, Path(out), options)
     try:
-        results = Exporter(track_store, Path(out), options).export(specs, bar)
+        results = exporter.export(specs, bar)
     finally:
         bar.close()
+    if dry_run:
+        planned = [r for r in results if r.planned]
+        for r in results:
+            state = "finished, would be skipped" if r.skipped else f"~{r.bytes / 1e6:,.1f} MB, ~{r.seconds:.0f} s"
+            click.echo(f"{r.name}: {r.records:,} records ({state})")
+        import shutil
+
+        free = shutil.disk_usage(next((p for p in Path(out).absolute().parents if p.exists()), Path("/")) if not Path(out).exists() else out).free
+        click.echo(
+            f"dry run: {len(planned)} to write, {len(results) - len(planned)} finished; ~{sum(r.bytes for r in planned) / 1e9:,.2f} GB, "
+            f"~{sum(r.seconds for r in planned) / 60:,.1f} min at {PLAIN_BYTES_PER_SECOND / 1e9:.2f} GB/s; {free / 1e9:,.2f} GB free; nothing written"
+        )
+        return
+    for note in exporter.notes:
+        click.echo(f"note: {note}", err=True)
     written = [r for r in results if not r.skipped]
     for r in results:
         state = "unchanged, skipped" if r.skipped else f"{r.seconds:.1f} s"

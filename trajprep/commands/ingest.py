@@ -20,9 +20,20 @@ from trajprep.readers import DATASETS, IngestOptions
 @click.argument("datasets", nargs=-1, type=click.Choice(DATASETS))
 def ingest(data: str | None, out: str, overwrite: bool, gcs_max_frame: int, datasets: tuple[str, ...]) -> None:
     """Read DATASETS (default: all of them) into one parquet track store."""
+    import warnings
+
+    from trajprep.errors import SkippedInputWarning
+
     root = resolve_data_root(data)
     options = IngestOptions(gcs_max_frame=None if gcs_max_frame < 0 else gcs_max_frame)
-    result = run_ingest(root, Path(out), datasets or DATASETS, options, overwrite=overwrite)
+    with warnings.catch_warnings(record=True) as notes:
+        warnings.simplefilter("always", SkippedInputWarning)
+        result = run_ingest(root, Path(out), datasets or DATASETS, options, overwrite=overwrite)
+    for note in notes:
+        if issubclass(note.category, SkippedInputWarning):
+            click.echo(f"note: {note.message}", err=True)
+        else:
+            warnings.showwarning(note.message, note.category, note.filename, note.lineno)
     for name in result.unchanged:
         click.echo(f"{name}: inputs unchanged, nothing to do (use --overwrite to rebuild)")
     for name in result.ingested:

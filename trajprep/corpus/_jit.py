@@ -13,7 +13,6 @@ import ctypes
 import llvmlite.binding as llvm
 import numpy as np
 
-from trajprep.corpus.kernel import SLACK
 
 # write_rows(data1, start1, length1, n1, data2, start2, length2, pattern, n_aug, cols, offset, n_off,
 #            block, blocks, empty, out, room, first_row, max_piece, written*) -> next row
@@ -184,12 +183,13 @@ def _address(array: np.ndarray, dtype: type) -> int:
     return array.ctypes.data
 
 
-def write_rows(data1, start1, length1, data2, start2, length2, pattern, offset, block, empty, out, first_row, max_piece) -> tuple[int, int]:
-    """Write rows ``first_row..`` into ``out`` while they fit; returns (next row, bytes written).
+def write_rows(data1, start1, length1, data2, start2, length2, pattern, offset, block, empty, out, room, first_row, max_piece) -> tuple[int, int]:
+    """Write rows ``first_row..`` into ``out[:room]`` while they fit; returns (next row, bytes written).
 
-    Pools ``data*`` (uint8, with :data:`~trajprep.corpus.kernel.SLACK` bytes of slack), ``start*`` /
-    ``length*`` (int32), ``pattern`` (A, K), ``offset`` (n, B) and ``block`` (K,) int32, ``out``
-    uint8 with ``SLACK`` spare bytes at its end.
+    Pools ``data*`` (uint8, with slack after their data: the loop copies whole 16-byte blocks),
+    ``start*`` / ``length*`` (int32), ``pattern`` (A, K), ``offset`` (n, B) and ``block`` (K,) int32;
+    ``out`` uint8 with the same slack after ``room``. The caller (:class:`~trajprep.corpus.kernel.
+    PieceKernel`) has checked that every piece id is in range.
     """
     written = ctypes.c_int64(0)
     n_aug, cols = pattern.shape
@@ -200,6 +200,6 @@ def write_rows(data1, start1, length1, data2, start2, length2, pattern, offset, 
         _address(data2, np.uint8), _address(start2, np.int32), _address(length2, np.int32),
         _address(pattern, np.int32), n_aug, cols, _address(offset, np.int32), offset.shape[0],
         _address(block, np.int32), offset.shape[1], int(empty),
-        _address(out, np.uint8), out.shape[0] - SLACK, int(first_row), int(max_piece), ctypes.addressof(written),
+        _address(out, np.uint8), int(room), int(first_row), int(max_piece), ctypes.addressof(written),
     )
     return int(row), int(written.value)

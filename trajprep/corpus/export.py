@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Protocol
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -33,8 +34,9 @@ from trajprep.corpus.inputs import SceneInfo, load_phase, store_captions
 from trajprep.corpus.kernel import compile_in_background
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.writer import Chunk, ExportError, FileSink, Runner, make_runner, output_name, plan_chunks
-from trajprep.errors import SplitError
-from trajprep.paths import sha256_file, write_text_atomic
+from trajprep.errors import SplitError, processing
+from trajprep.outputs import OutputDir
+from trajprep.paths import sha256_file
 from trajprep.splits import SplitPart, get_split
 from trajprep.store import TrackStore, dataset_file
 from trajprep.windows import WindowOptions
@@ -91,6 +93,8 @@ class ExportOptions:
     trainer_config: bool = True
     tokenizer_dir: str | None = None
     use_slow_tokenizer: bool | None = None
+    dry_run: bool = False          # plan (files, records, bytes) and write nothing
+    space_check: bool = True       # refuse before writing when the filesystem lacks the room
 
 
 @dataclass(frozen=True)
@@ -98,8 +102,23 @@ class FileResult:
     name: str
     skipped: bool
     records: int
-    bytes: int
+    bytes: int                     # written (or, in a dry run, estimated)
     seconds: float
+    planned: bool = False          # a dry run's estimate: nothing was written
+
+
+# Measured throughput of a plain export on this project's 2-core machine (benchmarks/export.py (b):
+# 10.78 GB in ~28 s), for the dry run's time estimate.
+PLAIN_BYTES_PER_SECOND = 0.38e9
+# Room kept free beyond the estimate (the estimate comes from a sample of each file's records).
+SPACE_MARGIN = 1.05
+SPACE_RESERVE = 1 << 20
+SAMPLE_BLOCKS = 16
+SAMPLE_BLOCK = 4
+
+
+class NoSpaceError(ExportError):
+    """The output filesystem cannot hold what the export would write."""
 
 
 # TrajNet scores every test trajectory, lone pedestrians included; the paper's loader (and so
@@ -184,6 +203,11 @@ class Exporter:
         self.captions = captions
         self.manifest = read_manifest(self.out)
         self._track_hashes: dict[str, str] = {}
+        self._out: OutputDir | None = None
+        self._verified: set[str] = set()        # finished files whose bytes were checked this run
+        self._rebuild: set[str] = set()         # finished files whose bytes did not match
+        self._checks: list[tuple[PhaseSpec, str, Future]] = []
+        self.notes: list[str] = []              # what the CLI should tell (rebuilt files)
 
     # ------------------------------------------------------------------ keys
 
@@ -214,23 +238,57 @@ class Exporter:
         )
 
     def _done(self, name: str, key: str) -> bool:
+        """Finished by an earlier run: same key, owned, same size. The bytes are then checked against
+        the manifest's sha256 in the background (see :meth:`export`)."""
         entry = self.manifest["files"].get(name)
         path = self.out / name
-        return bool(entry) and entry.get("key") == key and path.is_file() and path.stat().st_size == entry.get("bytes")
+        if name in self._rebuild or not entry or entry.get("key") != key:
+            return False
+        if self._out is not None and not self._out.owns(name):
+            return False
+        return path.is_file() and path.stat().st_size == entry.get("bytes")
 
     # ------------------------------------------------------------------ export
 
     def export(self, phases: Sequence[PhaseSpec], progress: Progress | None = None) -> list[FileResult]:
-        """Write every variant of every phase (skipping finished files); returns one result per file."""
-        self.out.mkdir(parents=True, exist_ok=True)
+        """Write every variant of every phase (skipping finished files); returns one result per file.
+
+        Files an earlier run finished are skipped when their key and size match; their sha256 is
+        computed on a helper thread while the other files are written, and a file whose bytes differ
+        from the manifest (corrupted in place) is rebuilt afterwards.
+        """
         progress = progress or NoProgress()
-        results: list[FileResult] = []
-        for spec in phases:
-            results.extend(self._export_phase(spec, progress))
-        if self.options.trainer_config:
-            self._write_trainer_configs()
-        self._write_manifest()
-        return results
+        protected = {"the data root": self._data_root(), "the store": self.store.root}
+        if self.options.dry_run:
+            OutputDir(self.out, "corpus", protected=protected).check()
+            return [r for spec in phases for r in self._export_phase(spec, progress)]
+        with OutputDir(self.store.root, "store", shared=True), OutputDir(self.out, "corpus", protected=protected) as out, \
+                ThreadPoolExecutor(max_workers=1, thread_name_prefix="trajprep-verify") as verifier:
+            self._out = out
+            self._verifier = verifier
+            try:
+                results: dict[tuple[str, str], FileResult] = {}
+                for spec in phases:
+                    for r in self._export_phase(spec, progress):
+                        results[(spec.fold, r.name)] = r
+                for spec, name, future in self._checks:
+                    entry = self.manifest["files"][name]
+                    if future.result() != entry.get("sha256"):
+                        self._rebuild.add(name)
+                        self.notes.append(f"{name}: bytes differ from manifest.json (sha256), rebuilt")
+                for spec in {id(s): s for s, name, _ in self._checks if name in self._rebuild}.values():
+                    for r in self._export_phase(spec, progress):
+                        results[(spec.fold, r.name)] = r
+                if self.options.trainer_config:
+                    self._write_trainer_configs()
+                self._write_manifest()
+            finally:
+                self._out = None
+        return list(results.values())
+
+    def _data_root(self) -> Path | None:
+        root = self.store.manifest.get("data_root")
+        return Path(root) if root else None
 
     def _write_trainer_configs(self) -> None:
         from trajprep.corpus import trainer_config as tc
@@ -243,7 +301,7 @@ class Exporter:
         configs = {}
         for metric in dict.fromkeys(v.units for v in self.options.variants):
             name = tc.CONFIG_NAME.format(metric=metric)
-            write_text_atomic(self.out / name, tc.config_text(tc.trainer_config(self.out, metric, tokenizer_dir, slow)))
+            self._out.write_text(name, tc.config_text(tc.trainer_config(self.out, metric, tokenizer_dir, slow)))
             configs[name] = {"metric": metric, "tokenizer_name": str(tokenizer_dir.absolute()), "use_slow_tokenizer": slow, "transformers": version}
         self.manifest["trainer_configs"] = configs
 
@@ -260,6 +318,9 @@ class Exporter:
             if v not in todo:
                 entry = self.manifest["files"][names[v]]
                 results[v] = FileResult(names[v], True, entry["total_records"], entry["bytes"], 0.0)
+                if self._out is not None and names[v] not in self._verified:
+                    self._verified.add(names[v])
+                    self._checks.append((spec, names[v], self._verifier.submit(sha256_file, self.out / names[v])))
         if not todo:
             return [results[v] for v in variants]
         # Worker processes pay off for the 200x train files; a val/test file is built faster in-process,
@@ -285,11 +346,21 @@ class Exporter:
                 else:
                     labels = compute_labels(phase.windows, phase.prompts, self.options.profile)
             contexts = {v.name: file_context(phase, v, caption_texts, labels) for v in todo}
+            estimates = {v: estimate_bytes(contexts[v.name], self.options.compress) for v in todo}
+            if self.options.dry_run:
+                for v in todo:
+                    records = sum(contexts[v.name].records_per_target(k) for k in v.tasks) * contexts[v.name].num_targets
+                    results[v] = FileResult(names[v], False, records, estimates[v], estimates[v] / PLAIN_BYTES_PER_SECOND, planned=True)
+                ok = True
+                return [results[v] for v in variants]
+            if self.options.space_check:
+                self._check_space({names[v]: estimates[v] for v in todo})
             runner = make_runner(contexts, jobs)
             plans = {v: plan_chunks(v.name, contexts[v.name], runner.chunk_bytes) for v in todo}
             progress.add_total(sum(c.records for v in todo for c in plans[v]))
             for v in todo:
-                results[v] = self._write_file(spec, v, names[v], keys[v], contexts[v.name], plans[v], runner, progress)
+                with processing(self.out / names[v]):
+                    results[v] = self._write_file(spec, v, names[v], keys[v], contexts[v.name], plans[v], runner, progress)
             ok = True
         finally:
             if runner is not None:
@@ -302,10 +373,8 @@ class Exporter:
         self, spec: PhaseSpec, variant: Variant, name: str, key: str, ctx: FileContext, chunks: list[Chunk], runner: Runner, progress: Progress
     ) -> FileResult:
         t0 = time.perf_counter()
-        for stale in self.out.glob(f".{name}.*.tmp"):  # left by a killed run (a normal failure removes its own)
-            stale.unlink()
         counts = {kind: 0 for kind in variant.tasks}
-        with FileSink(self.out / name, self.options.compress) as sink:
+        with FileSink(self._out, name, self.options.compress) as sink:
             for chunk in runner.run(chunks, sink):
                 counts[chunk.kind] += chunk.records
                 progress.update(chunk.records)
@@ -355,8 +424,54 @@ class Exporter:
         }
         if "trainer_configs" in previous:
             self.manifest["trainer_configs"] = previous["trainer_configs"]
-        write_text_atomic(self.out / MANIFEST, json.dumps(self.manifest, indent=2) + "\n")
-        write_text_atomic(self.out / CARD, dataset_card(self.manifest))
+        self._out.write_text(CARD, dataset_card(self.manifest))
+        self._out.write_text(MANIFEST, json.dumps(self.manifest, indent=2) + "\n")
+
+    def _check_space(self, estimates: dict[str, int]) -> None:
+        """Refuse before writing when the filesystem of the output lacks room for ``estimates``."""
+        need = int(sum(estimates.values()) * SPACE_MARGIN) + SPACE_RESERVE
+        free = shutil.disk_usage(self.out).free
+        if need > free:
+            largest = max(estimates, key=estimates.get)
+            hint = "" if self.options.compress else "; --compress zstd needs ~18x less"
+            raise NoSpaceError(
+                f"{self.out}: {len(estimates)} file(s) need ~{need / 1e9:,.2f} GB (largest {largest}, "
+                f"~{estimates[largest] / 1e9:,.2f} GB), {free / 1e9:,.2f} GB free{hint} "
+                "(--dry-run prints the plan; --no-space-check skips this check)"
+            )
+
+
+def estimate_bytes(ctx: FileContext, compress: str | None, blocks: int = SAMPLE_BLOCKS, block: int = SAMPLE_BLOCK) -> int:
+    """The bytes a file will take: per record type, the mean bytes of the records of ``blocks``
+    evenly spaced runs of ``block`` targets (all augmentations; windows differ in crowd size, so one
+    run from the start is not representative) times its records; a compressed file scales that by
+    the sample's own compression ratio."""
+    from trajprep.corpus.assemble import chunk_bytes
+
+    n = ctx.num_targets
+    if n == 0:
+        return 0
+    starts = sorted({min(n - 1, (i * n) // blocks) for i in range(blocks)})
+    ranges = [(s, min(n, s + block)) for s in starts]
+    sampled = sum(e - s for s, e in ranges)
+    total = 0.0
+    samples = []
+    for kind in ctx.variant.tasks:
+        data = b"".join(chunk_bytes(ctx, kind, s, e) for s, e in ranges)
+        samples.append(data)
+        total += len(data) / sampled * n
+    if compress is not None:
+        raw = b"".join(samples)
+        if compress == "zstd":
+            import zstandard
+
+            packed = zstandard.ZstdCompressor(level=3).compress(raw)
+        else:
+            import gzip
+
+            packed = gzip.compress(raw, 6, mtime=0)
+        total *= len(packed) / max(len(raw), 1)
+    return int(total)
 
 
 def export_corpus(

@@ -136,12 +136,12 @@ def load_phase(
 def store_captions(store: TrackStore, scenes: Sequence[SceneInfo]) -> list[str]:
     """The caption of each scene, as the captions package serves it (``captions.parquet`` or the caption files).
 
-    Only these scenes need a caption (a dataset's other scenes may have none yet).
+    Only these scenes need a caption (a dataset's other scenes may have none yet). A caption is used
+    only if it was made for the image bytes the store holds for the scene; otherwise
+    :class:`captions.errors.StaleCaptionError` (a :class:`~trajprep.errors.TrajprepError`) names every
+    such scene and the ``trajprep caption`` command to run, and nothing is exported.
     """
-    from captions import caption_for
+    from captions import scene_captions
 
-    cache: dict[tuple[str, str, str], str] = {}
-    for s in scenes:
-        if s.key not in cache:
-            cache[s.key] = caption_for(store, s.dataset, s.scene, s.subset)
-    return [cache[s.key] for s in scenes]
+    texts = scene_captions(store, [s.key for s in scenes])  # one read of captions.parquet, one error for all
+    return [texts[s.key] for s in scenes]

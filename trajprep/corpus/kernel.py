@@ -152,6 +152,7 @@ class PieceKernel:
 
         ``out`` must keep :data:`SLACK` spare bytes at its end.
         """
+        check_piece_ids(pieces)  # the native loop indexes the pools without bounds checks
         jit = self._load()
         if jit is None:
             room = out.shape[0] - SLACK
@@ -162,8 +163,32 @@ class PieceKernel:
             return first_row + fits, len(data)
         a, b = pieces.first, pieces.second
         max_piece = max(int(a.length.max(initial=0)), int(b.length.max(initial=0)))
-        row, written = jit(a.data, a.start, a.length, b.data, b.start, b.length, pieces.pattern, pieces.offset, pieces.block, pieces.empty, out, first_row, max_piece)
+        room = out.shape[0] - SLACK
+        row, written = jit(a.data, a.start, a.length, b.data, b.start, b.length, pieces.pattern, pieces.offset, pieces.block, pieces.empty, out, room, first_row, max_piece)
         return int(row), int(written)
+
+
+def check_piece_ids(pieces: Pieces) -> None:
+    """Every id the rows use (``pattern[a, k] + offset[r, block[k]]`` where the offset is not negative,
+    else ``empty``) names a piece of the two pools; the per-column extremes bound them exactly."""
+    total = pieces.first.count + pieces.second.count
+    if not 0 <= pieces.empty < total:
+        raise ValueError(f"empty piece id {pieces.empty} outside 0..{total - 1}")
+    pattern, offset, block = pieces.pattern, pieces.offset, pieces.block
+    if pattern.size == 0 or offset.shape[0] == 0:
+        return
+    if block.min() < 0 or block.max() >= offset.shape[1]:
+        raise ValueError("the block of every column must be a column of offset")
+    present = offset >= 0  # a negative offset stands for the empty piece
+    used = present.any(axis=0)[block]
+    if not used.any():
+        return
+    top = offset.max(axis=0)[block]
+    bottom = np.where(present, offset, np.iinfo(np.int32).max).min(axis=0)[block]
+    hi = int((pattern.max(axis=0).astype(np.int64) + top)[used].max())
+    lo = int((pattern.min(axis=0).astype(np.int64) + bottom)[used].min())
+    if lo < 0 or hi >= total:
+        raise ValueError(f"piece ids {lo}..{hi} outside the pools' 0..{total - 1}")
 
 
 def _join_pieces(pieces: Pieces, first_row: int, stop_row: int | None) -> bytes:

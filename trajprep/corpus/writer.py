@@ -8,8 +8,9 @@
   back to a worker to ``pwrite`` at its offset in the output file (plain files: the copy into the
   page cache then runs beside the hashing, on both cores), or compresses it itself. A slot is reused
   once written, so at most ``2 * jobs`` chunks are in memory.
-- :class:`FileSink` owns the output: a temporary file beside the target, sha256 of the file and of the
-  uncompressed content, optional zstd or gzip, and the rename into place once everything is written.
+- :class:`FileSink` owns the output: a temporary file beside the target (through the output
+  directory's :meth:`~trajprep.outputs.OutputDir.atomic`: ownership, fsync, rename, directory fsync),
+  sha256 of the file and of the uncompressed content, optional zstd or gzip.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 
 from trajprep.corpus.assemble import ChunkAssembler, FileContext
 from trajprep.errors import TrajprepError
-from trajprep.paths import atomic_path
+from trajprep.outputs import OutputDir
 
 CHUNK_BYTES = 16 << 20          # aim per chunk in a worker (a chunk is whole targets)
 INLINE_CHUNK_BYTES = 16 << 20   # in-process: small enough that building and writing overlap (see InlineRunner)
@@ -107,12 +108,12 @@ class FileSink:
     the bytes at the offset :meth:`absorb` returns (``pwrite`` into :attr:`path`).
     """
 
-    def __init__(self, target: Path, compress: str | None = None) -> None:
+    def __init__(self, out: OutputDir, name: str, compress: str | None = None) -> None:
         if compress is not None and compress not in COMPRESSORS:
             raise ExportError(f"unknown compression {compress!r}; choose from {', '.join(COMPRESSORS)}")
-        self.target = Path(target)
+        self.target = out.root / name
         self.compress = compress
-        self._atomic = atomic_path(self.target)
+        self._atomic = out.atomic(name)
         self._content = hashlib.sha256()
         self._content_size = 0
         self.stats: FileStats | None = None

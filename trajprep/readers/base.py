@@ -11,6 +11,9 @@ Each module in :mod:`trajprep.readers` handles one source format and exposes the
 from __future__ import annotations
 
 import json
+import math
+import struct
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,10 +21,20 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
-from trajprep.errors import InputFormatError, MissingInputError
+from trajprep.errors import InputFormatError, TrajprepError
+from trajprep.geometry import apply_homography
+from trajprep.readers.text import MAX_ABS_COORDINATE, check_readable, parse_numeric_table
 from trajprep.schema import SCENE_SCHEMA, TRACK_SCHEMA, conform
 
 SAMPLE_HZ = 2.5
+
+# Scene images are checked against this many pixels (width * height, from the header) before anything
+# decodes them: the real ones are at most 2.2 megapixels. It is below Pillow's own decompression-bomb
+# limit (2 * Image.MAX_IMAGE_PIXELS = 179 MP), so trajprep's check, with its message, comes first.
+MAX_IMAGE_PIXELS = 150_000_000
+
+# float32 (the corpus stages' type) overflows at 3.4e38; products of coordinates must stay finite.
+_LARGEST_COORDINATE_BOUND = 1e30
 
 
 @dataclass(frozen=True)
@@ -32,6 +45,16 @@ class IngestOptions:
     gcs_frame_step: int = 10              # GCS: 25 fps video, one sample every 10 frames = 2.5 Hz
     ucy_frame_step: int = 10              # UCY .vsp: 25 fps, every 10 frames
     sdd_frame_step: int = 12              # SDD: 30 fps, every 12 frames
+    # |x|, |y| in metres or pixels, as read and after every homography: beyond is an input error
+    max_abs_coordinate: float = MAX_ABS_COORDINATE
+    max_image_pixels: int = MAX_IMAGE_PIXELS  # width * height of a scene image, read from its header
+
+    def __post_init__(self) -> None:
+        bound = self.max_abs_coordinate
+        if not (isinstance(bound, (int, float)) and not isinstance(bound, bool) and math.isfinite(bound) and 0 < bound <= _LARGEST_COORDINATE_BOUND):
+            raise TrajprepError(f"IngestOptions.max_abs_coordinate must be a number in (0, {_LARGEST_COORDINATE_BOUND:g}], not {bound!r}")
+        if not (isinstance(self.max_image_pixels, int) and not isinstance(self.max_image_pixels, bool) and self.max_image_pixels > 0):
+            raise TrajprepError(f"IngestOptions.max_image_pixels must be a positive integer, not {self.max_image_pixels!r}")
 
     def to_dict(self) -> dict[str, object]:
         return dict(self.__dict__)
@@ -51,10 +74,7 @@ class SourceTables:
 
 def load_homography_txt(path: Path) -> np.ndarray:
     """A 3x3 matrix written as three lines of three numbers."""
-    from trajprep.readers.text import parse_numeric_table
-
-    if not path.is_file():
-        raise MissingInputError(path, "homography")
+    check_readable(path, "homography")
     values, lines = parse_numeric_table(path, 3)
     if values.shape != (3, 3):
         raise InputFormatError(path, None, values.shape, "homography must have 3 rows of 3 numbers")
@@ -63,17 +83,59 @@ def load_homography_txt(path: Path) -> np.ndarray:
     return values
 
 
-def image_size(path: Path) -> tuple[int, int]:
-    """(width, height) of an image, reading only its header."""
+def image_size(path: Path, max_pixels: int = MAX_IMAGE_PIXELS) -> tuple[int, int]:
+    """(width, height) of an image, reading only its header; refused beyond ``max_pixels`` pixels."""
     from PIL import Image, UnidentifiedImageError
 
-    if not path.is_file():
-        raise MissingInputError(path, "scene image")
+    check_readable(path, "scene image")
     try:
-        with Image.open(path) as image:
-            return image.size
-    except (UnidentifiedImageError, OSError) as exc:
+        with warnings.catch_warnings():
+            # Pillow warns above 89 MP; trajprep checks the size itself below (nothing is decoded here).
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as image:
+                width, height = image.size
+    except Image.DecompressionBombError as exc:
+        raise InputFormatError(path, None, path.name, f"image too large to open ({exc})") from exc
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, EOFError, struct.error) as exc:
+        # Pillow's header parsers raise any of these on a truncated or malformed header.
         raise InputFormatError(path, None, path.name, f"unreadable image ({exc})") from exc
+    if width <= 0 or height <= 0:
+        raise InputFormatError(path, None, f"{width}x{height}", "image with no pixels")
+    if width * height > max_pixels:
+        raise InputFormatError(
+            path, None, f"{width}x{height}", f"image of {width * height:,} pixels exceeds the limit of {max_pixels:,} (IngestOptions.max_image_pixels)"
+        )
+    return width, height
+
+
+def check_points(
+    path: Path, lines: np.ndarray, points: np.ndarray, max_abs: float, what: str, source: np.ndarray | None = None
+) -> None:
+    """Raise naming the line of the first (N, 2) point that is not finite or beyond ``max_abs``.
+
+    ``what`` says how the points were made (e.g. "pixels through inv(H)"); ``source`` are the points
+    they were made from, named in the error.
+    """
+    ok = ((points <= max_abs) & (points >= -max_abs)).all(axis=1)  # False for NaN and infinities too
+    if ok.all():
+        return
+    i = int(np.flatnonzero(~ok)[0])
+    x, y = points[i]
+    value = f"({x:.10g}, {y:.10g})" if source is None else f"({source[i, 0]:.10g}, {source[i, 1]:.10g}) -> ({x:.10g}, {y:.10g})"
+    problem = "non-finite" if not np.isfinite(points[i]).all() else f"beyond ±{max_abs:g} (IngestOptions.max_abs_coordinate)"
+    raise InputFormatError(path, int(lines[i]), value, f"{what}: {problem}")
+
+
+def map_points(h: np.ndarray, points: np.ndarray, *, path: Path, lines: np.ndarray, max_abs: float, what: str) -> np.ndarray:
+    """``points`` (N, 2) through the homography ``h``, refusing a point it maps to infinity, NaN (the
+    line at infinity of a projective map) or beyond ``max_abs``; errors name ``path`` and the point's line."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.shape[0] == 0:
+        return np.zeros((0, 2))
+    with np.errstate(all="ignore"):  # a zero third coordinate is reported below, not warned about
+        mapped = apply_homography(h, points)
+    check_points(path, lines, mapped, max_abs, what, source=points)
+    return mapped
 
 
 def scene_row(
@@ -157,10 +219,10 @@ def scenes_frame(rows: list[dict[str, object]]) -> pl.DataFrame:
 
 
 def existing_inputs(files: Iterable[Path], what: str = "input file") -> list[Path]:
-    """``files`` sorted, raising :class:`MissingInputError` for the first one that does not exist
-    (so ``ingest`` fails with a typed error before hashing)."""
+    """``files`` sorted, raising :class:`MissingInputError` for the first one that does not exist and
+    :class:`~trajprep.errors.UnreadableInputError` for one that cannot be read (a directory, no
+    permission), so ``ingest`` fails with a typed error before hashing."""
     ordered = sorted(set(files))
     for path in ordered:
-        if not path.is_file():
-            raise MissingInputError(path, what)
+        check_readable(path, what)
     return ordered

@@ -25,18 +25,26 @@ import numpy as np
 import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError
-from trajprep.geometry import world_to_image
 from trajprep.readers.base import (
     IngestOptions,
     existing_inputs,
     SourceTables,
     image_size,
     load_homography_txt,
+    map_points,
     scene_row,
     scenes_frame,
     track_table,
 )
-from trajprep.readers.text import check_track_order, integer_column, parse_numeric_table, read_text
+from trajprep.readers.text import (
+    MAX_ABS_COORDINATE,
+    check_frame_range,
+    check_track_order,
+    check_whitespace,
+    integer_column,
+    parse_numeric_table,
+    read_text,
+)
 
 NAME = "eth"
 BASE = Path("eth-official") / "ewap_dataset"
@@ -63,10 +71,14 @@ def sequence_files(data_root: Path, seq: str) -> dict[str, Path]:
     }
 
 
-def read_obsmat(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(frames int64, agent ids int64, xy metres (N, 2) = (pos_x, pos_y), 1-based lines)."""
-    values, lines = parse_numeric_table(path, 8, integral_cols=(0, 1))
+def read_obsmat(path: Path, *, max_abs: float = MAX_ABS_COORDINATE) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(frames int64, agent ids int64, xy metres (N, 2) = (pos_x, pos_y), 1-based lines).
+
+    Positions and velocities (metres, m/s; the unused ones too) are bounded by ``max_abs``.
+    """
+    values, lines = parse_numeric_table(path, 8, integral_cols=(0, 1), bounded_cols=(2, 3, 4, 5, 6, 7), max_abs=max_abs)
     frames = integer_column(path, values, lines, 0, "frame")
+    check_frame_range(path, frames, lines)
     agents = integer_column(path, values, lines, 1, "agent id")
     check_track_order(path, frames, agents, lines)
     return frames, agents, values[:, [2, 4]], lines
@@ -76,7 +88,9 @@ def read_groups(path: Path, known_agents: np.ndarray) -> list[list[int]]:
     """One group per non-blank line, agent ids as written; every id must be an agent of obsmat."""
     known = set(int(a) for a in np.unique(known_agents))
     groups: list[list[int]] = []
-    for number, line in enumerate(read_text(path, "ETH groups file").splitlines(), start=1):
+    text = read_text(path, "ETH groups file")
+    check_whitespace(path, text)
+    for number, line in enumerate(text.split("\n"), start=1):
         tokens = line.split()
         if not tokens:
             continue
@@ -88,11 +102,14 @@ def read_groups(path: Path, known_agents: np.ndarray) -> list[list[int]]:
                 raise InputFormatError(path, number, token, "agent id not in obsmat.txt")
             group.append(int(token))
         groups.append(group)
+    if not groups:
+        raise InputFormatError(path, None, "", "no groups (empty file)")
     return groups
 
 
-def read_destinations(path: Path) -> list[list[float]]:
-    values, _ = parse_numeric_table(path, 2)
+def read_destinations(path: Path, *, max_abs: float = MAX_ABS_COORDINATE) -> list[list[float]]:
+    """``x y`` a line, metres (seq_hotel's first two are ~2.7e5 m away: "leaves the map" directions)."""
+    values, _ = parse_numeric_table(path, 2, bounded_cols=(0, 1), max_abs=max_abs)
     return values.tolist()
 
 
@@ -114,16 +131,17 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
     check_root(data_root)
     tracks: list[pl.DataFrame] = []
     scenes: list[dict[str, object]] = []
+    bound = options.max_abs_coordinate
     for seq, (fps, step, benchmark) in SEQUENCES.items():
         files = sequence_files(data_root, seq)
-        frames, agents, xy, lines = read_obsmat(files["obsmat"])
+        frames, agents, xy, lines = read_obsmat(files["obsmat"], max_abs=bound)
         official_h = load_homography_txt(files["H"])
         homography = official_h @ SWAP_XY
-        wh = image_size(files["image"])
-        image_size(files["map"])  # validated so a broken release fails here, not in a later stage
+        wh = image_size(files["image"], options.max_image_pixels)
+        image_size(files["map"], options.max_image_pixels)  # validated so a broken release fails here, not in a later stage
         groups = read_groups(files["groups"], agents)
-        destinations = read_destinations(files["destinations"])
-        pixels = world_to_image(homography, xy) if xy.size else np.zeros((0, 2))
+        destinations = read_destinations(files["destinations"], max_abs=bound)
+        pixels = map_points(np.linalg.inv(homography), xy, path=files["obsmat"], lines=lines, max_abs=bound, what="pixels through inv(H.txt)")
         tracks.append(
             track_table(dataset=NAME, scene=seq, subset="all", frames=frames, fps=fps, agents=agents, metres=xy, pixels=pixels, lines=lines)
         )

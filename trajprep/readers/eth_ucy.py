@@ -13,17 +13,18 @@ import numpy as np
 import polars as pl
 
 from trajprep.errors import DataRootError
-from trajprep.geometry import world_to_image
 from trajprep.readers.base import (
     IngestOptions,
     SourceTables,
+    existing_inputs,
     image_size,
     load_homography_txt,
+    map_points,
     scene_row,
     scenes_frame,
     track_table,
 )
-from trajprep.readers.text import read_track_table
+from trajprep.readers.text import MAX_ABS_COORDINATE, check_frame_grid, read_track_table
 
 NAME = "eth-ucy"
 
@@ -45,14 +46,25 @@ SUBSET_DIRS = (("all_data", "all", ""), ("train", "train", "_train"), ("val", "v
 # so that is 2.5 Hz. biwi_eth keeps the frame numbers of its 15 fps video (annotated every 6 frames)
 # and was resampled every 10 of them: its benchmark steps are 0.667 s, not 0.4 s (see
 # docs/official-vs-benchmark.md). The benchmark and the paper use it as is; so does trajprep.
+# Every frame of every file (biwi_eth's too: its 6-frame annotation grid was resampled away) is a
+# multiple of 10, so a frame off that grid is an error (a copy on another grid is refused, not guessed).
 BENCHMARK_STEP = 10
 VIDEO_FPS: dict[str, float] = {"biwi_eth": 15.0}
 DEFAULT_FPS = 25.0
 
 
-def read_benchmark_file(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Parse one ``frame ped x y`` file: (frames int64, agent ids int64, xy float64 (N, 2), lines)."""
-    return read_track_table(path)
+def read_benchmark_file(
+    path: Path, *, max_abs: float = MAX_ABS_COORDINATE, step: int | None = BENCHMARK_STEP
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Parse one ``frame ped x y`` file: (frames int64, agent ids int64, xy float64 (N, 2), lines).
+
+    Validated as :func:`~trajprep.readers.text.read_track_table`, and every frame on the ``step`` grid
+    (None skips that check).
+    """
+    frames, agents, xy, lines = read_track_table(path, max_abs=max_abs)
+    if step is not None:
+        check_frame_grid(path, frames, lines, step, "the ETH/UCY benchmark samples every 10 frames")
+    return frames, agents, xy, lines
 
 
 def scene_name(stem: str, suffix: str) -> str:
@@ -80,7 +92,7 @@ def inputs(data_root: Path, options: IngestOptions) -> list[Path]:
         files |= {path, base / "homography" / f"{scene}_H.txt"}
         if scene in IMAGE_GROUPS:
             files.add(base / "image" / f"{IMAGE_GROUPS[scene]}_reference.png")
-    return sorted(files)
+    return existing_inputs(files)
 
 
 def read(data_root: Path, options: IngestOptions) -> SourceTables:
@@ -92,10 +104,12 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
         h_path = base / "homography" / f"{scene}_H.txt"
         homography = load_homography_txt(h_path)
         image_path = base / "image" / f"{group}_reference.png" if group else None
-        wh = image_size(image_path) if image_path is not None else None
-        frames, agents, xy, lines = read_benchmark_file(path)
+        wh = image_size(image_path, options.max_image_pixels) if image_path is not None else None
+        frames, agents, xy, lines = read_benchmark_file(path, max_abs=options.max_abs_coordinate)
         fps = VIDEO_FPS.get(scene, DEFAULT_FPS)
-        pixels = world_to_image(homography, xy) if xy.size else np.zeros((0, 2))
+        pixels = map_points(
+            np.linalg.inv(homography), xy, path=path, lines=lines, max_abs=options.max_abs_coordinate, what=f"pixels through inv({h_path.name})"
+        )
         tracks.append(
             track_table(dataset=NAME, scene=scene, subset=subset, frames=frames, fps=fps, agents=agents, metres=xy, pixels=pixels, lines=lines)
         )

@@ -11,6 +11,11 @@ across them a pedestrian moves a median 0.3-0.5 m whatever the gap length: the a
 key frames while people stood still, so linear interpolation across gaps is right and tracks are
 not cut.
 
+Other entries of ``Annotation/`` (``.DS_Store``, ``notes.txt``, macOS ``._*`` files, folders: any name
+that is not six digits + ``.txt``) are skipped with one :class:`~trajprep.errors.SkippedInputWarning`
+and listed in the scene metadata (``skipped_entries``); a folder *named* like an annotation file is an
+error.
+
 Metres: ``gcs/H.json``'s ``homog`` maps image pixels to world metres (verified: median walking speed
 0.78 m/s, 90th percentile 1.4 m/s, over a 41 m x 73 m concourse; its inverse gives ~300 "m/s").
 Pixels are interpolated first and then mapped (the annotation is in pixels).
@@ -20,15 +25,17 @@ from __future__ import annotations
 
 import json
 import re
+import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from trajprep.errors import DataRootError, InputFormatError, MissingInputError
+from trajprep.errors import DataRootError, InputFormatError, SkippedInputWarning
 from trajprep.geometry import apply_homography
-from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame, track_table
+from trajprep.readers.base import IngestOptions, SourceTables, check_points, existing_inputs, image_size, scene_row, scenes_frame, track_table
 from trajprep.readers.resample import grid_frames, group_bounds, inside_grid, interpolate, left_sample
-from trajprep.readers.text import MAX_FRAME, parse_integer_lines, read_bytes, read_text
+from trajprep.readers.text import MAX_ABS_COORDINATE, MAX_FRAME, parse_integer_lines, parse_number, read_bytes, read_text
 
 NAME = "gcs"
 SCENE = "grand_central"
@@ -36,40 +43,67 @@ BASE = Path("gcs")
 FPS = 25.0
 ANNOTATION_STEP = 20
 
-_FILE = re.compile(r"^(\d+)\.txt$")
+# The release names every file by its 6-digit agent id. Anything else in Annotation/ (.DS_Store,
+# notes.txt, a macOS ._000001.txt, a folder) is not annotation: skipped with a SkippedInputWarning.
+_FILE = re.compile(r"([0-9]{6})\.txt")  # fullmatch: "$" would take a trailing newline
 
 
-def annotation_files(data_root: Path) -> list[tuple[int, Path]]:
-    """(agent id, path) of every annotation file, by agent id."""
+def scan_annotation_folder(data_root: Path) -> tuple[list[tuple[int, Path]], list[Path]]:
+    """((agent id, path) of every annotation file by agent id, sorted paths of the other entries)."""
     folder = data_root / BASE / "Annotation"
     if not folder.is_dir():
         raise DataRootError(f"{folder}: missing (the GCS annotation folder; see docs/data-layout.md)")
     found: dict[int, Path] = {}
+    stray: list[Path] = []
     for path in folder.iterdir():
-        m = _FILE.match(path.name)
+        m = _FILE.fullmatch(path.name)
         if not m:
-            raise InputFormatError(path, None, path.name, "expected an annotation file named NNNNNN.txt")
-        agent = int(m.group(1))
-        if agent in found:
-            raise InputFormatError(path, None, path.name, f"agent id {agent} also in {found[agent].name}")
-        found[agent] = path
+            stray.append(path)
+            continue
+        found[int(m.group(1))] = path  # six digits: two names cannot give one agent id
     if not found:
-        raise DataRootError(f"{folder}: no annotation files")
-    return sorted(found.items())
+        raise DataRootError(f"{folder}: no annotation files (named NNNNNN.txt)")
+    return sorted(found.items()), sorted(stray)
+
+
+def annotation_files(data_root: Path) -> list[tuple[int, Path]]:
+    """(agent id, path) of every annotation file, by agent id (other entries are ignored here)."""
+    return scan_annotation_folder(data_root)[0]
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def load_homography_json(path: Path) -> np.ndarray:
-    """``{"homog": 3x3}`` image -> world."""
+    """``{"homog": 3x3}`` image -> world; every entry a JSON number (not a string), finite, no underflow."""
+    def non_finite(constant: str) -> float:
+        raise InputFormatError(path, None, constant, "non-finite value")
+
     try:
-        tree = json.loads(read_text(path, "GCS homography"))
+        # Python's json takes NaN/Infinity and turns 1e-400 into 0.0 silently: numbers are checked as
+        # written (JSON's number grammar is within trajprep's, so only underflow/overflow can fail).
+        tree = json.loads(
+            read_text(path, "GCS homography"), parse_float=lambda token: parse_number(path, None, token), parse_constant=non_finite
+        )
     except json.JSONDecodeError as exc:
         raise InputFormatError(path, exc.lineno, exc.msg, "invalid JSON") from exc
+    except RecursionError as exc:  # a deeply nested document
+        raise InputFormatError(path, None, "", "invalid JSON (nested too deeply)") from exc
     h = tree.get("homog") if isinstance(tree, dict) else None
+    shaped = isinstance(h, list) and len(h) == 3 and all(isinstance(r, list) and len(r) == 3 for r in h)
+    if not shaped:
+        raise InputFormatError(path, None, h, "expected 'homog': a 3x3 matrix of finite numbers")
+    for row in h:
+        for value in row:
+            if not _is_number(value):
+                # np.asarray would turn "0.5" into 0.5: a number written as a string is refused
+                raise InputFormatError(path, None, value, "homography entry is not a JSON number")
     try:
-        matrix = np.asarray(h, dtype=np.float64)
-    except (TypeError, ValueError):
-        matrix = np.zeros(0)
-    if matrix.shape != (3, 3) or not np.isfinite(matrix).all():
+        matrix = np.array(h, dtype=np.float64)
+    except OverflowError as exc:  # an integer literal beyond float64
+        raise InputFormatError(path, None, h, "homography entry overflows float64") from exc
+    if not np.isfinite(matrix).all():  # json takes NaN, Infinity and 1e999
         raise InputFormatError(path, None, h, "expected 'homog': a 3x3 matrix of finite numbers")
     if abs(np.linalg.det(matrix)) < 1e-15:
         raise InputFormatError(path, None, matrix.tolist(), "homography is singular")
@@ -86,9 +120,15 @@ def read_annotation(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return values.reshape(-1, 3), lines[0::3], lines[2::3]
 
 
-def read_all(data_root: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[Path]]:
-    """Every file's samples, flat: (file index, (N, 3) x y frame, sample line, agent id per file, paths)."""
-    files = annotation_files(data_root)
+def read_all(data_root: Path, *, max_abs: float = MAX_ABS_COORDINATE) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[Path]]:
+    """Every file's samples, flat: (file index, (N, 3) x y frame, sample line, agent id per file, paths).
+
+    Checked over all files at once: frames (:func:`_check_frames`) and pixels within ``max_abs``.
+    """
+    return _read_files(annotation_files(data_root), max_abs)
+
+
+def _read_files(files: list[tuple[int, Path]], max_abs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[Path]]:
     samples, lines, frame_lines = [], [], []
     for _, path in files:
         values, x_lines, f_lines = read_annotation(path)
@@ -101,7 +141,21 @@ def read_all(data_root: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     line = np.concatenate(lines)
     paths = [p for _, p in files]
     _check_frames(paths, file_index, xyf[:, 2], np.concatenate(frame_lines))
+    _check_pixels(paths, file_index, xyf, max_abs)
     return file_index, xyf, line, np.array([a for a, _ in files], dtype=np.int64), paths
+
+
+def _check_pixels(paths: list[Path], file_index: np.ndarray, xyf: np.ndarray, max_abs: float) -> None:
+    """|x|, |y| within ``max_abs`` (vectorised over all files; only a failure re-reads its file to name the line)."""
+    xy = xyf[:, :2]
+    beyond = (xy > max_abs) | (xy < -max_abs)  # no abs(): abs(int64 min) stays negative; no float copy
+    if not beyond.any():
+        return
+    i, col = (int(v) for v in np.argwhere(beyond)[0])
+    path = paths[file_index[i]]
+    values, lines = parse_integer_lines(path, read_bytes(path, "GCS annotation"))
+    k = (i - int(np.searchsorted(file_index, file_index[i]))) * 3 + col
+    raise InputFormatError(path, int(lines[k]), int(values[k]), f"coordinate beyond ±{max_abs:g} (IngestOptions.max_abs_coordinate)")
 
 
 def _check_frames(paths: list[Path], file_index: np.ndarray, frames: np.ndarray, lines: np.ndarray) -> None:
@@ -122,18 +176,39 @@ def _check_frames(paths: list[Path], file_index: np.ndarray, frames: np.ndarray,
         raise InputFormatError(paths[file_index[i]], int(lines[i]), f"frame {frames[i]} after {frames[i - 1]}", problem)
 
 
+def _map_per_file(
+    homography: np.ndarray, pixels: np.ndarray, path_of_row: Callable[[int], Path], lines: np.ndarray, max_abs: float
+) -> np.ndarray:
+    """Pixels -> metres through ``homography`` in one vectorised pass, refusing a point mapped to
+    infinity, NaN or beyond ``max_abs``; the error names the row's own annotation file and line."""
+    with np.errstate(all="ignore"):  # a zero third coordinate is reported below, not warned about
+        metres = apply_homography(homography, pixels) if len(pixels) else np.zeros((0, 2))
+    ok = ((metres <= max_abs) & (metres >= -max_abs)).all(axis=1)  # False for NaN and infinities too
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        check_points(path_of_row(i), lines[i : i + 1], metres[i : i + 1], max_abs, "metres through H.json", source=pixels[i : i + 1])
+    return metres
+
+
 def inputs(data_root: Path, options: IngestOptions) -> list[Path]:
     return existing_inputs([p for _, p in annotation_files(data_root)] + [data_root / BASE / "H.json", data_root / BASE / "reference.jpg"])
 
 
 def read(data_root: Path, options: IngestOptions) -> SourceTables:
     step = options.gcs_frame_step
+    bound = options.max_abs_coordinate
     homography = load_homography_json(data_root / BASE / "H.json")
     image = data_root / BASE / "reference.jpg"
-    if not image.is_file():
-        raise MissingInputError(image, "GCS scene image")
-    wh = image_size(image)
-    file_index, xyf, line, agent_ids, paths = read_all(data_root)
+    wh = image_size(image, options.max_image_pixels)
+    files, stray = scan_annotation_folder(data_root)
+    if stray:
+        names = ", ".join(p.name for p in stray[:10]) + (f", ... ({len(stray)} in all)" if len(stray) > 10 else "")
+        warnings.warn(
+            f"{stray[0].parent}: skipped {len(stray)} entries not named NNNNNN.txt (not annotation files): {names}",
+            SkippedInputWarning,
+            stacklevel=2,
+        )
+    file_index, xyf, line, agent_ids, paths = _read_files(files, bound)
     start, count = group_bounds(file_index)
     frames = xyf[:, 2]
     first, last = inside_grid(frames[start], frames[start + count - 1], step)
@@ -142,8 +217,9 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
     group, grid = grid_frames(first, last, step)
     pixels = interpolate(start, count, frames, xyf[:, :2], group, grid)
     source_line = line[left_sample(start, count, frames, group, grid)]
-    metres = apply_homography(homography, pixels)
     agents = agent_ids[file_index[start]][group]
+    # a row's file is its agent's: the homography check names the first bad row's file and line
+    metres = _map_per_file(homography, pixels, lambda i: paths[file_index[start[group[i]]]], source_line, bound)
     tracks = track_table(dataset=NAME, scene=SCENE, subset="all", frames=grid, fps=FPS, agents=agents, metres=metres, pixels=pixels, lines=source_line)
     # One source file per agent: the scene row names the folder, rows carry the line in their file.
     scene = scene_row(
@@ -168,6 +244,7 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
             "agents_outside_range": int(len(paths) - np.unique(agents).size),
             "homography_source": "gcs/H.json 'homog' (image pixels -> metres)",
             "source_line": "line of the x value of the annotation at or before the row's frame, in <agent id>.txt",
+            "skipped_entries": [p.name for p in stray],
         },
     )
     return SourceTables(tracks, scenes_frame([scene]))

@@ -30,12 +30,15 @@ import numpy as np
 import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError, MissingInputError
-from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame, track_table
+from trajprep.readers.base import IngestOptions, SourceTables, check_points, existing_inputs, image_size, scene_row, scenes_frame, track_table
 from trajprep.readers.text import (
+    MAX_ABS_COORDINATE,
     check_frame_range,
     check_track_order,
     integer_column,
     parse_labelled_table,
+    check_whitespace,
+    parse_number,
     read_text,
     split_rows,
 )
@@ -55,8 +58,12 @@ LABELS: dict[str, str] = {
 }
 AGENT_ID_SCHEME = "track * 1000 + piece (pieces of a track split at gaps, from 0 in frame order)"
 
-_VIDEO = re.compile(r"^video(\d+)$")
-_H_FILE = re.compile(r"^(\w+)_(\d+)\.jpg$")
+# re.ASCII: \d would otherwise match Unicode digits (and int() would take them).
+# fullmatch, not match: "$" would also take a trailing newline.
+_VIDEO = re.compile(r"video(\d+)", re.ASCII)
+_H_FILE = re.compile(r"(\w+)_(\d+)\.jpg", re.ASCII)
+# Scales are metres per pixel: ~0.02-0.05 here; anything not in (0, 1e6) is malformed.
+MAX_SCALE = 1e6
 
 
 @dataclass(frozen=True)
@@ -81,7 +88,8 @@ def scene_name(scene: str, video: int) -> str:
 def h_sdd_ratios(path: Path) -> dict[tuple[str, int], float]:
     """(scene, video) -> ``Ratio`` of the version-A row of the TrajNet ``H_SDD.txt`` table."""
     text = read_text(path, "SDD scale table")
-    lines = text.splitlines()
+    check_whitespace(path, text)
+    lines = text.split("\n")
     if not lines or lines[0].split("\t")[0].strip() != "File":
         raise InputFormatError(path, 1, lines[0] if lines else "", "expected the header 'File\\tDataset\\t...\\tRatio'")
     header = lines[0].split("\t")
@@ -90,49 +98,81 @@ def h_sdd_ratios(path: Path) -> dict[tuple[str, int], float]:
     rows, numbers = split_rows(path, "\n".join(["", *lines[1:]]), len(header))
     ratios: dict[tuple[str, int], float] = {}
     for parts, number in zip(rows, numbers.tolist()):
-        m = _H_FILE.match(parts[0])
+        m = _H_FILE.fullmatch(parts[0])
         if not m:
             raise InputFormatError(path, number, parts[0], "expected an image name '<scene>_<k>.jpg'")
         if parts[3] not in ("A", "B"):
             raise InputFormatError(path, number, parts[3], "version must be A or B")
-        try:
-            ratio = float(parts[-1])
-        except ValueError:
-            raise InputFormatError(path, number, parts[-1], "non-numeric ratio") from None
-        if not (np.isfinite(ratio) and ratio > 0):
-            raise InputFormatError(path, number, parts[-1], "ratio must be a positive number")
+        ratio = parse_number(path, number, parts[-1])
+        if not 0 < ratio < MAX_SCALE:
+            raise InputFormatError(path, number, parts[-1], f"ratio must be a positive number below {MAX_SCALE:g}")
         key = (m.group(1), int(m.group(2)))
         if parts[3] == "A":
             if key in ratios:
                 raise InputFormatError(path, number, parts[0], "two version-A rows for one video")
             ratios[key] = ratio
+    if not rows:
+        raise InputFormatError(path, None, "", "no data rows below the header (empty table)")
     return ratios
 
 
+_YAML_NULLS = ("", "~", "null", "Null", "NULL")
+
+
 def estimated_scales(path: Path) -> dict[tuple[str, int], tuple[float, float | None]]:
-    """(scene, video) -> (scale, certainty) of OpenTraj's ``estimated_scales.yaml``."""
+    """(scene, video) -> (scale, certainty) of OpenTraj's ``estimated_scales.yaml``.
+
+    Read as a YAML node tree (not constructed), so numbers are checked as written: a plain ASCII
+    decimal (YAML 1.1 would take '0.0_4' or '.inf'), never a quoted string; errors name the line.
+    """
     import yaml
 
     text = read_text(path, "SDD estimated scales")
+    check_whitespace(path, text)  # YAML would also break lines at a lone CR, NEL or U+2028
     try:
-        tree = yaml.safe_load(text)
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         raise InputFormatError(path, None if mark is None else mark.line + 1, str(exc).splitlines()[0], "invalid YAML") from exc
-    if not isinstance(tree, dict):
-        raise InputFormatError(path, None, type(tree).__name__, "expected a mapping scene -> video -> {scale, certainty}")
+
+    def line(node: yaml.Node) -> int:
+        return node.start_mark.line + 1
+
+    def number(node: yaml.Node | None, what: str) -> float | None:
+        if node is None or isinstance(node, yaml.ScalarNode) and node.style is None and node.value in _YAML_NULLS:
+            return None
+        if not isinstance(node, yaml.ScalarNode) or node.style is not None:
+            shown = node.value if isinstance(node, yaml.ScalarNode) else node.id
+            raise InputFormatError(path, line(node), shown, f"{what} must be a plain number (not a string, list or mapping)")
+        return parse_number(path, line(node), node.value)
+
+    expected = "expected a mapping scene -> video -> {scale, certainty}"
+    if not isinstance(root, yaml.MappingNode):
+        raise InputFormatError(path, None if root is None else line(root), "" if root is None else root.id, expected)
     out: dict[tuple[str, int], tuple[float, float | None]] = {}
-    for scene, videos in tree.items():
-        if not isinstance(videos, dict):
-            raise InputFormatError(path, None, scene, "expected a mapping of videos under the scene")
-        for video, entry in videos.items():
-            m = _VIDEO.match(str(video))
-            scale = entry.get("scale") if isinstance(entry, dict) else None
-            certainty = entry.get("certainty") if isinstance(entry, dict) else None
-            ok = isinstance(scale, (int, float)) and not isinstance(scale, bool) and 0 < scale < 1e6
-            if m is None or not ok or not (certainty is None or isinstance(certainty, (int, float)) and abs(certainty) < 1e6):
-                raise InputFormatError(path, None, f"{scene}/{video}: {entry!r}", "expected videoK: {scale: positive number, certainty: number}")
-            out[(str(scene), int(m.group(1)))] = (float(scale), None if certainty is None else float(certainty))
+    scenes: set[str] = set()
+    for scene_node, videos in root.value:
+        scene = scene_node.value if isinstance(scene_node, yaml.ScalarNode) else None
+        if scene is None or not isinstance(videos, yaml.MappingNode):
+            raise InputFormatError(path, line(scene_node), scene, "expected a mapping of videos under the scene")
+        if scene in scenes:  # YAML would silently keep the last one
+            raise InputFormatError(path, line(scene_node), scene, "scene listed twice")
+        scenes.add(scene)
+        for video_node, entry in videos.value:
+            m = _VIDEO.fullmatch(video_node.value) if isinstance(video_node, yaml.ScalarNode) else None
+            fields = {k.value: v for k, v in entry.value if isinstance(k, yaml.ScalarNode)} if isinstance(entry, yaml.MappingNode) else {}
+            scale = number(fields.get("scale"), "scale")
+            certainty = number(fields.get("certainty"), "certainty")
+            if m is None or scale is None or not 0 < scale < MAX_SCALE or not (certainty is None or abs(certainty) < 1e6):
+                raise InputFormatError(
+                    path, line(video_node), f"{scene}/{video_node.value}", "expected videoK: {scale: positive number, certainty: number}"
+                )
+            key = (scene, int(m.group(1)))
+            if key in out:
+                raise InputFormatError(path, line(video_node), f"{scene}/{video_node.value}", "video listed twice")
+            out[key] = (scale, certainty)
+    if not out:
+        raise InputFormatError(path, None, "", "no scales (empty file)")
     return out
 
 
@@ -167,7 +207,7 @@ def videos(data_root: Path, folder: str) -> list[tuple[str, int]]:
         if not scene_dir.is_dir():
             continue
         for video_dir in scene_dir.iterdir():
-            m = _VIDEO.match(video_dir.name)
+            m = _VIDEO.fullmatch(video_dir.name)
             if video_dir.is_dir() and m:
                 found.append((scene_dir.name, int(m.group(1))))
     return sorted(found)
@@ -187,8 +227,10 @@ class Annotations:
     lines: np.ndarray       # int64
 
 
-def parse_annotations(path: Path) -> Annotations:
-    values, labels, lines = parse_labelled_table(path, 10, integral_cols=tuple(range(9)))
+def parse_annotations(path: Path, *, max_abs: float = MAX_ABS_COORDINATE) -> Annotations:
+    """Validated rows of one ``annotations.txt``: accepted numbers, at least one row, integral fields,
+    box corners within ``max_abs`` pixels, flags 0/1, known labels, no duplicated or backwards rows."""
+    values, labels, lines = parse_labelled_table(path, 10, integral_cols=tuple(range(9)), bounded_cols=(1, 2, 3, 4), max_abs=max_abs)
     bad = np.flatnonzero((values[:, 0] < 0) | (values[:, 0] >= 10**12))
     if bad.size:
         raise InputFormatError(path, int(lines[bad[0]]), f"{values[bad[0], 0]:g}", "track id outside 0..10^12")
@@ -238,9 +280,18 @@ def split_pieces(path: Path, track: np.ndarray, frame: np.ndarray, lines: np.nda
     return piece
 
 
-def video_tracks(path: Path, scene: str, scale: Scale, step: int) -> tuple[pl.DataFrame, dict[str, object]]:
+def scaled_metres(path: Path, pixels: np.ndarray, lines: np.ndarray, scale: Scale, max_abs: float) -> np.ndarray:
+    """Pixels times the video's metres-per-pixel scale, each point checked against ``max_abs``."""
+    metres = pixels * scale.metres_per_pixel
+    check_points(path, lines, metres, max_abs, f"metres (pixels x scale {scale.metres_per_pixel:g} from {scale.source})", source=pixels)
+    return metres
+
+
+def video_tracks(
+    path: Path, scene: str, scale: Scale, step: int, max_abs: float = MAX_ABS_COORDINATE
+) -> tuple[pl.DataFrame, dict[str, object]]:
     """Store rows of one annotated video and the facts for its metadata."""
-    ann = parse_annotations(path)
+    ann = parse_annotations(path, max_abs=max_abs)
     keep = ~ann.lost & (ann.frame % step == 0)
     order = np.flatnonzero(keep)[np.lexsort((ann.frame[keep], ann.track[keep]))]
     track, frame, lines = ann.track[order], ann.frame[order], ann.lines[order]
@@ -249,6 +300,8 @@ def video_tracks(path: Path, scene: str, scale: Scale, step: int) -> tuple[pl.Da
     px = (box[:, 0] + box[:, 2]) / 2
     py = (box[:, 1] + box[:, 3]) / 2
     agent = track * ID_STRIDE + piece
+    pixels = np.stack([px, py], axis=1)
+    metres = scaled_metres(path, pixels, lines, scale, max_abs)
     frame_df = track_table(
         dataset=NAME,
         scene=scene,
@@ -256,8 +309,8 @@ def video_tracks(path: Path, scene: str, scale: Scale, step: int) -> tuple[pl.Da
         frames=frame,
         fps=FPS,
         agents=agent,
-        metres=np.stack([px, py], axis=1) * scale.metres_per_pixel,
-        pixels=np.stack([px, py], axis=1),
+        metres=metres,
+        pixels=pixels,
         lines=lines,
         agent_class=pl.Series(ann.agent_class[order].tolist(), dtype=pl.Utf8),
         generated=ann.generated[order],
@@ -292,10 +345,10 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
         name = scene_name(scene, video)
         scale = video_scale(data_root, scales, scene, video)
         image = reference_image(data_root, scene, video)
-        wh = image_size(image)
+        wh = image_size(image, options.max_image_pixels)
         if (scene, video) in annotated:
             path = data_root / BASE / "annotations" / scene / f"video{video}" / "annotations.txt"
-            frame_df, facts = video_tracks(path, name, scale, step)
+            frame_df, facts = video_tracks(path, name, scale, step, options.max_abs_coordinate)
             tracks.append(frame_df)
             source, rows, agents = path, frame_df.height, frame_df["agent_id"].n_unique()
             facts["class_agents"] = dict(sorted(frame_df.group_by("agent_class").agg(pl.col("agent_id").n_unique()).iter_rows()))

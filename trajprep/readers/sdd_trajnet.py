@@ -19,15 +19,15 @@ import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError
 from trajprep.readers.base import IngestOptions, SourceTables, existing_inputs, image_size, scene_row, scenes_frame, track_table
-from trajprep.readers.sdd import FPS, load_scales, reference_image, video_scale
-from trajprep.readers.text import read_track_table
+from trajprep.readers.sdd import FPS, load_scales, reference_image, scaled_metres, video_scale
+from trajprep.readers.text import check_frame_grid, read_track_table
 
 NAME = "sdd-trajnet"
 BASE = Path("sdd") / "trajnet-ynet-pixel"
 SUBSETS = ("train", "test")
 FRAME_STEP = 12
 
-_NAME = re.compile(r"^(\w+)_(\d+)$")
+_NAME = re.compile(r"(\w+)_(\d+)", re.ASCII)  # fullmatch: "$" would take a trailing newline
 
 
 def split_files(data_root: Path) -> list[tuple[Path, str, int, str]]:
@@ -38,7 +38,7 @@ def split_files(data_root: Path) -> list[tuple[Path, str, int, str]]:
     found = []
     for subset in SUBSETS:
         for path in sorted((base / subset).glob("*.txt")):
-            m = _NAME.match(path.stem)
+            m = _NAME.fullmatch(path.stem)
             if not m:
                 raise InputFormatError(path, None, path.name, "expected a file name '<scene>_<k>.txt'")
             found.append((path, m.group(1), int(m.group(2)), subset))
@@ -62,14 +62,13 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
         name = path.stem
         scale = video_scale(data_root, scales, scene, video)
         image = reference_image(data_root, scene, video)
-        wh = image_size(image)
-        frames, agents, pixels, lines = read_track_table(path)
-        off_grid = np.flatnonzero(frames % FRAME_STEP != 0)
-        if off_grid.size:
-            i = int(off_grid[0])
-            raise InputFormatError(path, int(lines[i]), int(frames[i]), f"frame not on the {FRAME_STEP}-frame grid")
+        wh = image_size(image, options.max_image_pixels)
+        frames, agents, pixels, lines = read_track_table(path, max_abs=options.max_abs_coordinate)
+        # Every frame of every split file is a multiple of 12 (2.5 Hz of the 30 fps videos).
+        check_frame_grid(path, frames, lines, FRAME_STEP, "the TrajNet split samples every 12 frames")
+        metres = scaled_metres(path, pixels, lines, scale, options.max_abs_coordinate)
         tracks.append(
-            track_table(dataset=NAME, scene=name, subset=subset, frames=frames, fps=FPS, agents=agents, metres=pixels * scale.metres_per_pixel, pixels=pixels, lines=lines)
+            track_table(dataset=NAME, scene=name, subset=subset, frames=frames, fps=FPS, agents=agents, metres=metres, pixels=pixels, lines=lines)
         )
         scenes.append(
             scene_row(

@@ -26,6 +26,7 @@ pixel conversion), and OpenTraj's ``zara0x_H.txt`` describe another world frame 
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,20 +35,21 @@ import numpy as np
 import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError
-from trajprep.geometry import apply_homography
 from trajprep.readers.base import (
     IngestOptions,
     existing_inputs,
     SourceTables,
+    check_points,
     image_size,
     load_homography_txt,
+    map_points,
     scene_row,
     scenes_frame,
     track_table,
 )
 from trajprep.readers.eth_ucy import IMAGE_GROUPS
 from trajprep.readers.resample import grid_frames, group_bounds, inside_grid, interpolate, left_sample
-from trajprep.readers.text import MAX_FRAME, read_text
+from trajprep.readers.text import MAX_ABS_COORDINATE, MAX_FRAME, NUMBER, check_whitespace, parse_number, read_text
 
 NAME = "ucy"
 BASE = Path("ucy-official")
@@ -62,9 +64,10 @@ METRE_HOMOGRAPHY = BASE / "homography-opentraj" / "students03_H.txt"
 # image pixel (px, py, 1) -> centred vsp coordinates (x, y up, 1)
 CENTRE = np.array([[1.0, 0.0, -FRAME_W / 2], [0.0, -1.0, FRAME_H / 2], [0.0, 0.0, 1.0]])
 
-_SPLINES = re.compile(r"^\s*(\d{1,9})\s*-\s*the number of splines\s*$", re.IGNORECASE)
-_POINTS = re.compile(r"^\s*(\d{1,9})\s*-\s*num of control points\s*$", re.IGNORECASE)
-_OBSTACLES = re.compile(r"^\s*\d+\s*-\s*number of .*obstacles", re.IGNORECASE)
+# re.ASCII: \d and \s would otherwise match Unicode digits and spaces (int() takes '١٢' too).
+_SPLINES = re.compile(r"^\s*(\d{1,9})\s*-\s*the number of splines\s*$", re.IGNORECASE | re.ASCII)
+_POINTS = re.compile(r"^\s*(\d{1,9})\s*-\s*num of control points\s*$", re.IGNORECASE | re.ASCII)
+_OBSTACLES = re.compile(r"^\s*\d+\s*-\s*number of .*obstacles", re.IGNORECASE | re.ASCII)
 
 
 @dataclass(frozen=True)
@@ -79,18 +82,32 @@ class VspFile:
     obstacle_lines: tuple[int, int] | None  # first and last line of a trailing obstacle section
 
 
-def _point(path: Path, number: int, line: str) -> list[float] | None:
-    """The four numbers of a control-point line, or None if the line is not one."""
+def _point(path: Path, number: int, line: str, max_abs: float) -> list[float] | None:
+    """The four numbers of a control-point line, or None if the line is not one.
+
+    A line of four fields, each a number to ``float()`` (even 'nan' or '١٢'), is taken as a control
+    point, so a bad value is named as such rather than as a malformed line.
+    """
     body = line.split(" - ", 1)[0]
     parts = body.split()
     if len(parts) != 4:
         return None
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        return None
-    if not all(np.isfinite(values)):
-        raise InputFormatError(path, number, line.strip(), "non-finite value")
+    values = []
+    for p in parts:
+        if NUMBER.fullmatch(p):
+            value = float(p)
+            if value == 0.0 or math.isinf(value):  # a nonzero literal underflowing, or an overflow
+                value = parse_number(path, number, p)
+        else:
+            try:
+                float(p)
+            except ValueError:
+                return None
+            value = parse_number(path, number, p)  # raises: Unicode digits, '_', nan, inf
+        values.append(value)
+    if abs(values[0]) > max_abs or abs(values[1]) > max_abs:
+        token = parts[0] if abs(values[0]) > max_abs else parts[1]
+        raise InputFormatError(path, number, token, f"coordinate beyond ±{max_abs:g} (IngestOptions.max_abs_coordinate)")
     if values[2] != round(values[2]):
         raise InputFormatError(path, number, parts[2], "frame must be an integer")
     if not 0 <= values[2] <= MAX_FRAME:
@@ -98,9 +115,15 @@ def _point(path: Path, number: int, line: str) -> list[float] | None:
     return values
 
 
-def parse_vsp(path: Path) -> VspFile:
-    """Parse and validate one ``.vsp`` file (errors name the file, line and value)."""
-    numbered = [(n, line) for n, line in enumerate(read_text(path, "UCY spline file").splitlines(), start=1) if line.strip()]
+def parse_vsp(path: Path, *, max_abs: float = MAX_ABS_COORDINATE) -> VspFile:
+    """Parse and validate one ``.vsp`` file (errors name the file, line and value).
+
+    Control-point values are accepted numbers (see :mod:`trajprep.readers.text`), x and y within
+    ``max_abs``, frames integral in 0..MAX_FRAME and increasing within a spline.
+    """
+    text = read_text(path, "UCY spline file")
+    check_whitespace(path, text)
+    numbered = [(n, line) for n, line in enumerate(text.split("\n"), start=1) if line.strip()]
     if not numbered:
         raise InputFormatError(path, None, "", "empty spline file")
     n0, header = numbered[0]
@@ -108,6 +131,8 @@ def parse_vsp(path: Path) -> VspFile:
     if not m:
         raise InputFormatError(path, n0, header.strip(), "expected 'N - the number of splines'")
     declared = int(m.group(1))
+    if declared == 0:
+        raise InputFormatError(path, n0, header.strip(), "no splines (no data rows)")
     spline: list[int] = []
     points: list[list[float]] = []
     lines: list[int] = []
@@ -119,7 +144,7 @@ def parse_vsp(path: Path) -> VspFile:
         m = _POINTS.match(line)
         if not m:
             problem = (
-                f"spline {s} has more control points than declared" if s and _point(path, number, line) is not None
+                f"spline {s} has more control points than declared" if s and _point(path, number, line, max_abs) is not None
                 else "expected 'K - Num of control points'"
             )
             raise InputFormatError(path, number, line.strip(), problem)
@@ -131,7 +156,7 @@ def parse_vsp(path: Path) -> VspFile:
             if i >= len(numbered):
                 raise InputFormatError(path, numbered[-1][0], f"{j} of {k} points", f"file ends inside spline {s + 1}: fewer control points than declared")
             number, line = numbered[i]
-            values = _point(path, number, line)
+            values = _point(path, number, line, max_abs)
             if values is None:
                 problem = (
                     f"spline {s + 1} declares {k} control points, found {j}"
@@ -152,7 +177,7 @@ def parse_vsp(path: Path) -> VspFile:
         if not _OBSTACLES.match(line):
             problem = (
                 f"more splines than the declared {declared}" if _POINTS.match(line)
-                else f"spline {declared} has more control points than declared" if _point(path, number, line) is not None
+                else f"spline {declared} has more control points than declared" if _point(path, number, line, max_abs) is not None
                 else "unexpected content after the last spline"
             )
             raise InputFormatError(path, number, line.strip(), problem)
@@ -208,12 +233,13 @@ def inputs(data_root: Path, options: IngestOptions) -> list[Path]:
 def read(data_root: Path, options: IngestOptions) -> SourceTables:
     check_root(data_root)
     step = options.ucy_frame_step
+    bound = options.max_abs_coordinate
     h_metres = load_metre_homography(data_root)
     tracks: list[pl.DataFrame] = []
     scenes: list[dict[str, object]] = []
     for scene in SCENES:
         path = data_root / BASE / f"{scene}.vsp"
-        vsp = parse_vsp(path)
+        vsp = parse_vsp(path, max_abs=bound)
         spline, frames, xy, lines = resample_splines(vsp, step)
         img = image_path(data_root, scene)
         metadata: dict[str, object] = {"splines": vsp.declared, "control_points": int(vsp.points.shape[0])}
@@ -224,9 +250,10 @@ def read(data_root: Path, options: IngestOptions) -> SourceTables:
             metadata["coordinates"] = "control points in metres as written; no image, no homography"
         else:
             pixels = centred_to_image(xy)
-            metres = apply_homography(h_metres, pixels) if pixels.size else np.zeros((0, 2))
+            check_points(path, lines, pixels, bound, "image pixels (x + 360, 288 - y)")
+            metres = map_points(h_metres, pixels, path=path, lines=lines, max_abs=bound, what=f"metres through {METRE_HOMOGRAPHY.name}")
             homography = h_metres
-            wh = image_size(img)
+            wh = image_size(img, options.max_image_pixels)
             metadata["coordinates"] = "control points in pixels from the image centre, y up"
             metadata["homography_source"] = f"{METRE_HOMOGRAPHY} (centred pixels -> metres) composed with the centring"
         tracks.append(

@@ -154,19 +154,21 @@ def tokenizer_config(piece_count: int, sentinels: int = 0) -> dict[str, object]:
     return config
 
 
-def write_tokenizer_dir(directory: Path, model_proto: bytes, model_type: str, sentinels: int = 0) -> Tokenizer:
-    """Write ``tokenizer.json``, ``tokenizer_config.json``, ``special_tokens_map.json`` and
-    ``spiece.model`` into ``directory`` (an existing, empty staging directory)."""
+def tokenizer_files(model_proto: bytes, model_type: str, sentinels: int = 0) -> tuple[Tokenizer, dict[str, bytes]]:
+    """The tokenizer and the files of its directory: ``tokenizer.json``, ``tokenizer_config.json``,
+    ``special_tokens_map.json`` and ``spiece.model`` (name -> bytes)."""
     tokenizer = build_tokenizer(model_proto, model_type, sentinels)
     piece_count = spm.SentencePieceProcessor(model_proto=model_proto).get_piece_size()
-    tokenizer.save(str(directory / "tokenizer.json"))
-    (directory / "tokenizer_config.json").write_text(json.dumps(tokenizer_config(piece_count, sentinels), indent=2) + "\n", encoding="utf-8")
     special_map: dict[str, object] = dict(SPECIAL_TOKENS_MAP)
     if sentinels:
         special_map["additional_special_tokens"] = [f"<extra_id_{i}>" for i in range(sentinels)]
-    (directory / "special_tokens_map.json").write_text(json.dumps(special_map, indent=2) + "\n", encoding="utf-8")
-    (directory / SPM_FILE).write_bytes(model_proto)
-    return tokenizer
+    files = {
+        "tokenizer.json": tokenizer.to_str(pretty=True).encode("utf-8"),
+        "tokenizer_config.json": (json.dumps(tokenizer_config(piece_count, sentinels), indent=2) + "\n").encode("utf-8"),
+        "special_tokens_map.json": (json.dumps(special_map, indent=2) + "\n").encode("utf-8"),
+        SPM_FILE: model_proto,
+    }
+    return tokenizer, files
 
 
 class TokenizerLoadError(TrajprepError):

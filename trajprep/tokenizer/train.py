@@ -19,6 +19,7 @@ on purpose in (see docs/tokenizer.md):
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import tempfile
@@ -30,7 +31,7 @@ from pathlib import Path
 import sentencepiece as spm
 
 from trajprep.errors import TrajprepError
-from trajprep.paths import atomic_dir, write_text_atomic
+from trajprep.outputs import OutputDir
 from trajprep.tokenizer import hf
 from trajprep.tokenizer.corpus import corpus_file_name, find_corpus_file, training_files
 from trajprep.tokenizer.counting import PieceCounts, count_pieces
@@ -150,7 +151,75 @@ def train_sentencepiece(counts: dict[str, int], model_type: str, options: TrainO
             spm.SentencePieceTrainer.train(input=str(table), input_format="tsv", model_writer=model, **spec)
         except RuntimeError as exc:
             raise TokenizerTrainError(f"sentencepiece ({model_type}): {exc}") from None
-    return model.getvalue()
+        # sentencepiece records its input paths in the model: drop the random temporary directory
+        # so that the same counts always give the same bytes
+        return strip_trainer_paths(model.getvalue(), (tmp + "/").encode())
+
+
+def _varint(data: bytes, i: int) -> tuple[int, int]:
+    shift = value = 0
+    while True:
+        byte = data[i]
+        value |= (byte & 0x7F) << shift
+        i += 1
+        if byte < 0x80:
+            return value, i
+        shift += 7
+
+
+def _encode_varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        out.append((value & 0x7F) | (0x80 if value > 0x7F else 0))
+        value >>= 7
+        if not value:
+            return bytes(out)
+
+
+def _fields(data: bytes) -> list[tuple[int, int, bytes]]:
+    """(field number, wire type, raw value bytes) of a serialized protobuf message."""
+    out, i = [], 0
+    while i < len(data):
+        tag, i = _varint(data, i)
+        number, wire = tag >> 3, tag & 7
+        if wire == 0:
+            _, j = _varint(data, i)
+        elif wire == 1:
+            j = i + 8
+        elif wire == 2:
+            length, i = _varint(data, i)
+            j = i + length
+        elif wire == 5:
+            j = i + 4
+        else:
+            raise TokenizerTrainError(f"unexpected protobuf wire type {wire} in the sentencepiece model")
+        out.append((number, wire, data[i:j]))
+        i = j
+    return out
+
+
+def _message(fields: list[tuple[int, int, bytes]]) -> bytes:
+    parts = []
+    for number, wire, value in fields:
+        parts.append(_encode_varint(number << 3 | wire))
+        if wire == 2:
+            parts.append(_encode_varint(len(value)))
+        parts.append(value)
+    return b"".join(parts)
+
+
+TRAINER_SPEC_FIELD = 2  # ModelProto.trainer_spec (sentencepiece_model.proto)
+
+
+def strip_trainer_paths(model: bytes, prefix: bytes) -> bytes:
+    """``model`` with ``prefix`` removed from the string fields of its trainer spec (the input and
+    seed file paths), re-encoded; pieces and normalizer untouched."""
+    fields = _fields(model)
+    for k, (number, wire, value) in enumerate(fields):
+        if number == TRAINER_SPEC_FIELD and wire == 2:
+            spec = [(n, w, v[len(prefix):] if w == 2 and v.startswith(prefix) else v) for n, w, v in _fields(value)]
+            fields[k] = (number, wire, _message(spec))
+    return _message(fields)
 
 
 def evaluation_file(corpus_dir: Path, fold: str, options: TrainOptions) -> Path | None:
@@ -174,16 +243,26 @@ def train_tokenizers(
     """Count the fold's training text once, then train and write one tokenizer per model type.
 
     One type: ``out`` is the tokenizer directory. Several: ``out/<type>/`` each, plus
-    ``out/tokenizer_report.json`` with every row. Each directory is written atomically.
+    ``out/tokenizer_report.json`` with every row. ``out`` is an owned output directory
+    (:class:`~trajprep.outputs.OutputDir`): each model's files are written durably, all complete
+    before any is renamed, its report last; files trajprep did not write are never touched.
     """
-    from trajprep.tokenizer.report import evaluate_tokenizer, load_eval_sentences
-
     model_types = list(dict.fromkeys(model_types))
     for model_type in model_types:
         sentencepiece_options(model_type, options)  # validate before the long pass
     if not model_types:
         raise TokenizerTrainError("no tokenizer model type given")
     files = training_files(Path(corpus_dir), fold, options.metric, options.variant)
+    with OutputDir(Path(out), "tokenizer", protected={"the corpus": Path(corpus_dir)}) as out_dir:  # refuse before the long pass
+        return _train_all(out_dir, files, fold, model_types, options, workers, progress, evaluate, eval_file, eval_limit, Path(corpus_dir))
+
+
+def _train_all(
+    out_dir: OutputDir, files: list[Path], fold: str, model_types: list[str], options: TrainOptions, workers: int | None,
+    progress: bool, evaluate: bool, eval_file: Path | None, eval_limit: int, corpus_dir: Path,
+) -> TrainResult:
+    from trajprep.tokenizer.report import load_eval_sentences
+
     counts = count_pieces(files, workers=workers, progress=progress)
     if counts.records == 0:
         raise TokenizerTrainError(f"{files[0]}: no records")
@@ -196,40 +275,52 @@ def train_tokenizers(
         source = source or files[0]
         sentences = load_eval_sentences(source, limit)
         eval_source = {"file": str(source), "records": len(sentences[0]), "limit": limit}
-    out = Path(out)
     single = len(model_types) == 1
     for model_type in model_types:
-        started = time.perf_counter()
-        proto = train_sentencepiece(counts.counts, model_type, options)
-        train_seconds = time.perf_counter() - started
-        target = out if single else out / model_type
-        report: dict[str, object] = {
-            "model": model_type,
-            "fold": fold,
-            "options": options.to_dict(),
-            "sentencepiece": {k: v for k, v in sentencepiece_options(model_type, options).items() if k != "minloglevel"},
-            "training": {
-                "files": counts.files,
-                "records": counts.records,
-                "sentences": counts.sentences,
-                "text_bytes": counts.text_bytes,
-                "pieces": counts.pieces,
-                "distinct_pieces": len(counts.counts),
-                "count_seconds": round(counts.seconds, 3),
-                "train_seconds": round(train_seconds, 3),
-            },
-        }
-        with atomic_dir(target) as staging:
-            tokenizer = hf.write_tokenizer_dir(staging, proto, model_type, hf.T5_SENTINELS if options.t5_sentinels else 0)
-            if sentences is not None:
-                report["evaluation"] = eval_source
-                report.update(evaluate_tokenizer(tokenizer, *sentences))
-            else:
-                report.update(evaluate_tokenizer(tokenizer, [], []))
-            (staging / REPORT_FILE).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
-        result.directories[model_type] = target
-        result.reports[model_type] = report
+        _train_one(out_dir, "" if single else f"{model_type}/", model_type, counts, options, sentences, eval_source, fold, result)
     if not single:
-        write_text_atomic(out / REPORT_FILE, json.dumps(list(result.reports.values()), indent=2) + "\n")
+        out_dir.write_text(REPORT_FILE, json.dumps(list(result.reports.values()), indent=2) + "\n")
     return result
+
+
+def _train_one(
+    out_dir: OutputDir, prefix: str, model_type: str, counts: PieceCounts, options: TrainOptions,
+    sentences: tuple[list[str], list[str]] | None, eval_source: dict[str, object], fold: str, result: TrainResult,
+) -> None:
+    """Train one model type and write its files under ``out_dir/prefix``, the report last."""
+    from trajprep.tokenizer.report import evaluate_tokenizer
+
+    started = time.perf_counter()
+    proto = train_sentencepiece(counts.counts, model_type, options)
+    train_seconds = time.perf_counter() - started
+    target = out_dir.root / prefix if prefix else out_dir.root
+    report: dict[str, object] = {
+        "model": model_type,
+        "fold": fold,
+        "options": options.to_dict(),
+        "sentencepiece": {k: v for k, v in sentencepiece_options(model_type, options).items() if k != "minloglevel"},
+        "training": {
+            "files": counts.files,
+            "records": counts.records,
+            "sentences": counts.sentences,
+            "text_bytes": counts.text_bytes,
+            "pieces": counts.pieces,
+            "distinct_pieces": len(counts.counts),
+            "count_seconds": round(counts.seconds, 3),
+            "train_seconds": round(train_seconds, 3),
+        },
+    }
+    tokenizer, files = hf.tokenizer_files(proto, model_type, hf.T5_SENTINELS if options.t5_sentinels else 0)
+    if sentences is not None:
+        report["evaluation"] = eval_source
+        report.update(evaluate_tokenizer(tokenizer, *sentences))
+    else:
+        report.update(evaluate_tokenizer(tokenizer, [], []))
+    # every file complete under a temporary name before any is renamed; the report goes last
+    with contextlib.ExitStack() as pending:
+        for name, data in files.items():
+            pending.enter_context(out_dir.atomic(prefix + name)).write_bytes(data)
+    out_dir.write_text(prefix + REPORT_FILE, json.dumps(report, indent=2) + "\n")
+    result.directories[model_type] = target
+    result.reports[model_type] = report
 
