@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -357,8 +358,9 @@ def test_export_refuses_when_the_disk_lacks_the_space(eth_ucy_store: Path, small
     out = small_fs / "corpus"
     args = ("export", "--store", eth_ucy_store, "--out", out, "--folds", "eth", "--phases", "val", "--variants", "meter-multimodal")
     proc = cli(*args, "--dry-run")
-    assert "eth-val-8-12-meter-multimodal.json: 32,094 records (~5" in proc.stdout and "nothing written" in proc.stdout
-    assert not out.exists()
+    estimate = re.search(r"eth-val-8-12-meter-multimodal.json: 32,094 records \(~([0-9.]+) MB", proc.stdout)
+    assert estimate and abs(float(estimate.group(1)) - 50.5) < 0.1 * 50.5, proc.stdout  # the real file: 50.5 MB
+    assert "nothing written" in proc.stdout and not out.exists()
     proc = cli(*args, check=False)
     assert proc.returncode == 2 and "need ~0.05 GB" in proc.stderr and "--compress zstd needs ~18x less" in proc.stderr
     assert not list(out.glob("eth-*"))

@@ -111,9 +111,12 @@ class FileResult:
 # 10.78 GB in ~28 s), for the dry run's time estimate.
 PLAIN_BYTES_PER_SECOND = 0.38e9
 # Room kept free beyond the estimate (the estimate comes from a sample of each file's records).
-SPACE_MARGIN = 1.05
+SPACE_MARGIN = 1.10
+# No record comes near this (they are 1-2 kB: 5 pedestrians x 20 points, a template, a caption): when
+# the disk has room for this many bytes per record, the sampled estimate is not needed.
+RECORD_BYTES_BOUND = 16 << 10
 SPACE_RESERVE = 1 << 20
-SAMPLE_BLOCKS = 16
+SAMPLE_BLOCKS = 12
 SAMPLE_BLOCK = 4
 
 
@@ -346,14 +349,15 @@ class Exporter:
                 else:
                     labels = compute_labels(phase.windows, phase.prompts, self.options.profile)
             contexts = {v.name: file_context(phase, v, caption_texts, labels) for v in todo}
-            estimates = {v: estimate_bytes(contexts[v.name], self.options.compress) for v in todo}
+            records = {v: sum(contexts[v.name].records_per_target(k) for k in v.tasks) * contexts[v.name].num_targets for v in todo}
+            roomy = not self.options.dry_run and sum(records.values()) * RECORD_BYTES_BOUND < shutil.disk_usage(self.out).free
+            estimates = {} if roomy else {v: estimate_bytes(contexts[v.name], self.options.compress) for v in todo}
             if self.options.dry_run:
                 for v in todo:
-                    records = sum(contexts[v.name].records_per_target(k) for k in v.tasks) * contexts[v.name].num_targets
-                    results[v] = FileResult(names[v], False, records, estimates[v], estimates[v] / PLAIN_BYTES_PER_SECOND, planned=True)
+                    results[v] = FileResult(names[v], False, records[v], estimates[v], estimates[v] / PLAIN_BYTES_PER_SECOND, planned=True)
                 ok = True
                 return [results[v] for v in variants]
-            if self.options.space_check:
+            if self.options.space_check and not roomy:
                 self._check_space({names[v]: estimates[v] for v in todo})
             runner = make_runner(contexts, jobs)
             plans = {v: plan_chunks(v.name, contexts[v.name], runner.chunk_bytes) for v in todo}
@@ -446,8 +450,9 @@ def estimate_bytes(ctx: FileContext, compress: str | None, blocks: int = SAMPLE_
     evenly spaced runs of ``block`` targets (all augmentations; windows differ in crowd size, so one
     run from the start is not representative) times its records; a compressed file scales that by
     the sample's own compression ratio."""
-    from trajprep.corpus.assemble import chunk_bytes
+    from trajprep.corpus.assemble import ChunkAssembler
 
+    assembler = ChunkAssembler()  # one for every sample: its number tables and coordinates are shared
     n = ctx.num_targets
     if n == 0:
         return 0
@@ -457,7 +462,7 @@ def estimate_bytes(ctx: FileContext, compress: str | None, blocks: int = SAMPLE_
     total = 0.0
     samples = []
     for kind in ctx.variant.tasks:
-        data = b"".join(chunk_bytes(ctx, kind, s, e) for s, e in ranges)
+        data = b"".join(assembler.chunk(ctx, kind, s, e).tobytes() for s, e in ranges)
         samples.append(data)
         total += len(data) / sampled * n
     if compress is not None:

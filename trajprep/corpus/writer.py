@@ -42,6 +42,10 @@ RECORD_BYTES_ESTIMATE = 2048    # a forecast line with 5 pedestrians in metres i
 COMPRESSORS: dict[str, str] = {"zstd": ".zst", "gzip": ".gz"}
 ZSTD_LEVEL = 3
 GZIP_LEVEL = 6
+# Durable files are fsynced before their rename. Flushing every so many bytes on a helper thread
+# while the file is still being built keeps the disk busy beside the CPU, so the final fsync only
+# waits for the last part (without it the eth train export waited ~15 s for 10.8 GB at the end).
+FLUSH_BYTES = 64 << 20
 
 
 class ExportError(TrajprepError):
@@ -117,6 +121,9 @@ class FileSink:
         self._content = hashlib.sha256()
         self._content_size = 0
         self.stats: FileStats | None = None
+        self._unflushed = 0
+        self._flusher: ThreadPoolExecutor | None = None
+        self._flush: Future | None = None
 
     @property
     def plain(self) -> bool:
@@ -140,6 +147,17 @@ class FileSink:
             self._stream = None
         return self
 
+    def _written(self, nbytes: int) -> None:
+        """Start an fdatasync on the helper thread every :data:`FLUSH_BYTES` (one at a time)."""
+        self._unflushed += nbytes
+        if self._unflushed >= FLUSH_BYTES and (self._flush is None or self._flush.done()):
+            if self._flush is not None:
+                self._flush.result()  # an I/O error of the last flush surfaces here
+            self._unflushed = 0
+            if self._flusher is None:
+                self._flusher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="trajprep-flush")
+            self._flush = self._flusher.submit(os.fdatasync, self._handle.fileno())
+
     def absorb(self, data) -> int:
         """Hash the next bytes of a plain file that the caller writes itself; returns their offset."""
         if not self.plain:
@@ -148,6 +166,7 @@ class FileSink:
         offset = self._content_size
         self._content.update(view)
         self._content_size += view.nbytes
+        self._written(view.nbytes)
         return offset
 
     def write_at(self, data, offset: int) -> None:
@@ -170,12 +189,18 @@ class FileSink:
             return
         self._content.update(view)
         self._content_size += view.nbytes
+        before = self._raw.size
         self._stream.write(view)
+        self._written(self._raw.size - before)
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
         try:
             if self._stream is not None:
                 self._stream.close()
+            if self._flusher is not None:
+                self._flusher.shutdown(wait=True)
+                if self._flush is not None and exc_type is None:
+                    self._flush.result()
             self._handle.close()
         finally:
             if exc_type is None:
