@@ -14,10 +14,9 @@ from labels.core import DIRECTIONS, Labels, compute_labels
 from labels.thresholds import LabelThresholds, get_profile
 from trajprep.outputs import OutputDir
 from trajprep.store import TrackStore, open_store_output
-from trajprep.windows import PromptSets, Windows, phase_windows, prompt_sets
+from trajprep.windows import PromptSets, Windows, phase_prompts, phase_windows
 
 LABELS_DIR = "labels"
-TRAIN_SHUFFLE_SEED = 0  # the paper seeds numpy once per output file; train prompt sets are shuffled
 
 # label -> names of its values, in code order (neighbour labels: 0 vs any of 1..4)
 VALUE_NAMES: dict[str, tuple[str, ...]] = {
@@ -32,16 +31,11 @@ def label_path(store_root: Path, split: str, profile: str, fold: str, phase: str
     return Path(store_root) / LABELS_DIR / split / profile / f"{fold}-{phase}.parquet"
 
 
-def phase_prompts(windows: Windows, phase: str) -> PromptSets:
-    """Prompt sets as the exporter builds them: the seeded neighbour shuffle in the train phase only."""
-    return prompt_sets(windows, shuffle_seed=TRAIN_SHUFFLE_SEED if phase == "train" else None)
-
-
 def label_phase(
     store: TrackStore, split: str, fold: str, phase: str, profile: str | LabelThresholds
 ) -> tuple[Windows, PromptSets, Labels]:
     windows = phase_windows(store, split, fold, phase)
-    prompts = phase_prompts(windows, phase)
+    prompts = phase_prompts(windows, train=phase == "train")
     return windows, prompts, compute_labels(windows, prompts, profile)
 
 

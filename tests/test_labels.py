@@ -410,3 +410,27 @@ def test_score_group_labels_counts() -> None:
     assert (s.targets, s.annotated, s.predicted, s.true_positive) == (3, 2, 2, 0)
     s2 = score_group_labels(w, ps, group, [[1, 2]], profile="lmtraj", scene="toy")
     assert (s2.annotated, s2.predicted, s2.true_positive, s2.precision, s2.recall) == (2, 2, 2, 1.0, 1.0)
+
+
+def test_every_stage_labels_a_train_phase_alike(eth_ucy_store: Path) -> None:
+    """The label stage, the label plots and the export take a phase's windows and prompt sets from
+    one loader (trajprep.windows): on a train phase — where the neighbours are shuffled with the
+    paper's seed — the plotted label codes equal the label stage's and the exporter's (they used to
+    be computed from un-shuffled prompt sets)."""
+    from labels.table import label_phase
+    from trajprep.corpus.export import split_phases
+    from trajprep.corpus.inputs import load_phase
+    from trajprep.eval.plots import LABEL_NAMES, fold_labels
+
+    store = TrackStore.open(eth_ucy_store)
+    _, _, staged = label_phase(store, "leave-one-out", "zara1", "train", "lmtraj")
+    plotted = fold_labels(store, "leave-one-out", "zara1", "train", "lmtraj")
+    phase = load_phase(store, split_phases(store, "leave-one-out", ["zara1"], ["train"])[0].parts, train=True)
+    exported = compute_labels(phase.windows, phase.prompts, "lmtraj")
+    shuffled = 0
+    for name in LABEL_NAMES:
+        assert np.array_equal(plotted[name], np.asarray(getattr(staged, name))), name
+        assert np.array_equal(plotted[name], np.asarray(getattr(exported, name))), name
+    unshuffled = compute_labels(phase.windows, prompt_sets(phase.windows), "lmtraj")
+    shuffled = sum(not np.array_equal(getattr(unshuffled, n), getattr(exported, n)) for n in ("group", "collision", "mimicry"))
+    assert shuffled > 0  # the shuffle matters for the neighbour labels, so the test can fail

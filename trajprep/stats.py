@@ -26,7 +26,7 @@ import polars as pl
 from trajprep.errors import SplitError
 from trajprep.splits import SplitPart, get_split, split_tracks
 from trajprep.store import TrackStore
-from trajprep.windows import WindowOptions, Windows, concat_windows, windows_from_tracks
+from trajprep.windows import WindowOptions, Windows, concat_windows, part_windows
 
 # The dataset each named split reads (a split is listed when its dataset is in the store).
 SPLIT_DATASET: dict[str, str] = {"leave-one-out": "eth-ucy", "trajnet": "sdd-trajnet", "gcs-time": "gcs"}
@@ -107,7 +107,7 @@ def phase_stats(store: TrackStore, split: str, fold: str, phase: str, options: W
     )["speed"]
     per_frame = rows.group_by(["part", "frame"]).len()["len"]
     spans = rows.group_by("part").agg((pl.col("time_s").max() - pl.col("time_s").min()).alias("span"))["span"]
-    windows = concat_windows([windows_from_tracks(split_tracks(store, p), p.scene, options, pixels=units == "px") for p in parts])
+    windows = concat_windows(part_windows(store, parts, options, pixels=units == "px"))
     non_linear, efficiency = _window_stats(windows)
     return PhaseStats(
         dataset=parts[0].dataset,

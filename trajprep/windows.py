@@ -226,13 +226,20 @@ def windows_from_tracks(tracks: pl.DataFrame, scene: str, options: WindowOptions
     return build_windows(tracks["frame"].to_numpy(), tracks["agent_id"].to_numpy(), xy, scene=scene, options=options)
 
 
-def phase_windows(store, split: str, fold: str, phase: str, options: WindowOptions = WindowOptions()) -> Windows:
-    """All windows of a split's fold and phase, scene files in the split's order."""
-    from trajprep.splits import get_split, split_tracks
+def part_windows(store, parts, options: WindowOptions = WindowOptions(), *, pixels: bool = False, columns=None) -> list[Windows]:
+    """The windows of each split part (scene file), in order: the one way every stage (export,
+    labels, eval, stats, plots) turns a phase's parts into windows."""
+    from trajprep.splits import split_tracks
 
-    spec = get_split(split)
-    parts = spec.parts(store, fold, phase)
-    return concat_windows([windows_from_tracks(split_tracks(store, part), part.scene, options) for part in parts])
+    args = () if columns is None else (columns,)
+    return [windows_from_tracks(split_tracks(store, part, *args), part.scene, options, pixels=pixels) for part in parts]
+
+
+def phase_windows(store, split: str, fold: str, phase: str, options: WindowOptions = WindowOptions(), *, pixels: bool = False) -> Windows:
+    """All windows of a split's fold and phase, scene files in the split's order."""
+    from trajprep.splits import get_split
+
+    return concat_windows(part_windows(store, get_split(split).parts(store, fold, phase), options, pixels=pixels))
 
 
 @dataclass(frozen=True)
@@ -244,6 +251,16 @@ class PromptSets:
 
     members: np.ndarray  # (P, MAX_PROMPT_PEDS) int64
     size: np.ndarray     # (P,) int64
+
+
+# The paper seeds numpy once per output file and shuffles the neighbours of train prompt sets only.
+TRAIN_SHUFFLE_SEED = 0
+
+
+def phase_prompts(windows: Windows, *, train: bool) -> PromptSets:
+    """Prompt sets as the corpus has them: the seeded neighbour shuffle in the train phase only
+    (labels, plots and export all take them from here, so their labels agree)."""
+    return prompt_sets(windows, shuffle_seed=TRAIN_SHUFFLE_SEED if train else None)
 
 
 def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: int = MAX_PROMPT_PEDS) -> PromptSets:

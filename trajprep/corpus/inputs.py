@@ -15,16 +15,15 @@ import numpy as np
 
 from trajprep.corpus.augment import metre_flip_centre, pixel_flip_centre, world_to_quarter_pixels
 from trajprep.errors import TrajprepError
-from trajprep.splits import SplitPart, split_tracks
+from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
-from trajprep.windows import PromptSets, WindowOptions, Windows, concat_windows, prompt_sets, windows_from_tracks
+from trajprep.windows import PromptSets, WindowOptions, Windows, concat_windows, part_windows, phase_prompts
 
 # The track columns the windows are made from (pixels come from the metres through the homography).
 WINDOW_COLUMNS: tuple[str, ...] = ("frame", "agent_id", "x", "y")
 
 # The paper seeds numpy's legacy RNG with 0 at the start of every train file and shuffles the
 # neighbours of each target in order.
-TRAIN_SHUFFLE_SEED = 0
 
 
 class CorpusInputError(TrajprepError):
@@ -115,15 +114,14 @@ def load_phase(
     windows: list[Windows] = []
     scenes: list[SceneInfo] = []
     window_scene: list[np.ndarray] = []
-    for i, part in enumerate(parts):
+    for i, (part, w) in enumerate(zip(parts, part_windows(store, parts, options, columns=WINDOW_COLUMNS))):
         meta = store.scene(part.dataset, part.scene, part.subset)
-        w = windows_from_tracks(split_tracks(store, part, WINDOW_COLUMNS), part.scene, options)
         windows.append(w)
         window_scene.append(np.full(w.num_windows, i, dtype=np.int64))
         size = None if meta.image_width is None or meta.image_height is None else (int(meta.image_width), int(meta.image_height))
         scenes.append(SceneInfo(part.dataset, part.scene, part.subset, meta.homography, size))
     all_windows = concat_windows(windows)
-    prompts = prompt_sets(all_windows, shuffle_seed=TRAIN_SHUFFLE_SEED if train else None)
+    prompts = phase_prompts(all_windows, train=train)
     return PhaseInput(
         windows=all_windows,
         prompts=prompts,

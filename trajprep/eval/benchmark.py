@@ -24,9 +24,9 @@ import numpy as np
 from trajprep.errors import SplitError, StoreError
 from trajprep.eval.baselines import BASELINE_TITLES, BASELINES
 from trajprep.eval.metrics import Metrics, ade_fde
-from trajprep.splits import get_split, split_tracks
+from trajprep.splits import get_split
 from trajprep.store import TrackStore
-from trajprep.windows import WindowOptions, Windows, concat_windows, windows_from_tracks
+from trajprep.windows import WindowOptions, Windows, concat_windows, part_windows
 
 PAPER_METHODS: tuple[str, ...] = ("stop", "linear", "kalman")
 UNIT_NAMES = {"m": "m", "px": "px"}
@@ -51,9 +51,7 @@ def benchmark_windows(
     if unit not in UNIT_NAMES:
         raise StoreError(f"split {split!r} fold {fold!r}: unknown units {unit!r} (expected m or px)")
     pixels = unit == "px"
-    windows = concat_windows(
-        [windows_from_tracks(split_tracks(store, p), p.scene, options, pixels=pixels) for p in parts]
-    )
+    windows = concat_windows(part_windows(store, parts, options, pixels=pixels))
     if windows.num_peds == 0:
         raise SplitError(f"split {split!r} fold {fold!r} phase {phase!r}: no complete 20-step window")
     return windows, unit

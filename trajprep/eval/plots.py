@@ -181,15 +181,16 @@ def label_panels() -> list[tuple[str, tuple[str, ...]]]:
 
 
 def fold_labels(store: TrackStore, split: str, fold: str, phase: str, profile: str) -> dict[str, np.ndarray]:
-    """Label codes of every target of a fold's phase (metre windows, un-shuffled prompt sets)."""
+    """Label codes of every target of a fold's phase (metre windows, prompt sets as the corpus has
+    them: shuffled in the train phase)."""
     from labels import compute_labels
 
-    from trajprep.windows import phase_windows, prompt_sets
+    from trajprep.windows import phase_prompts, phase_windows
 
     windows = phase_windows(store, split, fold, phase)
     if windows.num_peds == 0:
         raise SplitError(f"{split}/{fold}/{phase}: no windows to label")
-    labels = compute_labels(windows, prompt_sets(windows), profile)
+    labels = compute_labels(windows, phase_prompts(windows, train=phase == "train"), profile)
     return {name: np.asarray(getattr(labels, name)) for name in LABEL_NAMES}
 
 
