@@ -1,6 +1,6 @@
 """Captioning throughput: images per second through the same code ``trajprep caption`` runs.
 
-By default a tiny random BLIP-2 (``captions.testing``) on CPU, so it runs anywhere in seconds; pass
+By default a tiny random BLIP-2 (``tests/tiny_blip2.py``, the tests' builder) on CPU, so it runs anywhere in seconds; pass
 ``--model`` (a local directory or hub id) and ``--device cuda`` for a real checkpoint::
 
     .venv/bin/python benchmarks/caption.py                                   # tiny model, CPU
@@ -58,7 +58,8 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         model = args.model
         if model is None:
-            from captions.testing import build_tiny_blip2
+            sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+            from tiny_blip2 import build_tiny_blip2
 
             model = str(build_tiny_blip2(Path(tmp) / "tiny-blip2"))
         start = time.perf_counter()
@@ -73,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
         if captioner.device.startswith("cuda"):
             torch.cuda.synchronize()
         elapsed = time.perf_counter() - start
-    label = args.model or "tiny random BLIP-2 (captions.testing)"
+    label = args.model or "tiny random BLIP-2 (tests/tiny_blip2.py)"
     print(f"model: {label}; {captioner.software}; {torch.get_num_threads()} CPU threads")
     print(f"load: {load_s:.2f} s; {len(paths)} images, batch {args.batch_size}, {args.max_new_tokens} new tokens")
     print(f"throughput: {len(paths) / elapsed:.1f} images/s ({elapsed:.2f} s; decode + preprocess + generate)")

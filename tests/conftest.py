@@ -97,3 +97,20 @@ def mirror(tmp_path: Path, data_root: Path):
         return root
 
     return make
+
+
+@pytest.fixture(scope="session")
+def tiny_blip2(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A random tiny BLIP-2 saved with save_pretrained (built once per session; tests/tiny_blip2.py)."""
+    from tiny_blip2 import build_tiny_blip2
+
+    return build_tiny_blip2(tmp_path_factory.mktemp("models") / "tiny-blip2")
+
+
+@pytest.fixture
+def env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
+    """A private caption cache and an empty, offline Hugging Face cache (for the CLI and in-process)."""
+    values = {"TRAJPREP_CACHE": str(tmp_path / "cache"), "HF_HOME": str(tmp_path / "hf"), "HF_HUB_OFFLINE": "1"}
+    for name, value in values.items():
+        monkeypatch.setenv(name, value)
+    return values

@@ -24,27 +24,12 @@ from captions.keys import DEFAULT_MODEL, CaptionKey, GenerationSettings, directo
 from captions.pipeline import caption_store
 from captions.published import PAPER_IMAGES
 from captions.store import caption_for
-from captions.testing import build_tiny_blip2
+from tiny_blip2 import build_tiny_blip2
 
 ETH_IMAGE = "eth-ucy/image/seq_eth_reference.png"
 PAPER_ETH = "a view of people walking on the snow covered ground."
 PAPER_UNIV = "a large crowd of people walking around a plaza."
 EXPORT = ("--split", "leave-one-out", "--phases", "test", "--variants", "meter-multimodal", "--no-progress")
-
-
-@pytest.fixture(scope="module")
-def tiny_blip2(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A random tiny BLIP-2 saved with save_pretrained (built once for this module)."""
-    return build_tiny_blip2(tmp_path_factory.mktemp("models") / "tiny-blip2")
-
-
-@pytest.fixture
-def env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
-    """A private caption cache and an empty, offline Hugging Face cache (for the CLI and in-process)."""
-    values = {"TRAJPREP_CACHE": str(tmp_path / "cache"), "HF_HOME": str(tmp_path / "hf"), "HF_HUB_OFFLINE": "1"}
-    for name, value in values.items():
-        monkeypatch.setenv(name, value)
-    return values
 
 
 def export(cli, store: Path, out: Path, folds: str, env: dict[str, str], check: bool = True):

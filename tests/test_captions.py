@@ -17,7 +17,7 @@ from captions.keys import DEFAULT_MODEL, CaptionKey, GenerationSettings, model_i
 from captions.pipeline import caption_store, open_image
 from captions.postprocess import postprocess
 from captions.published import caption_file, read_caption_file
-from captions.testing import build_tiny_blip2
+from tiny_blip2 import build_tiny_blip2
 from trajprep.errors import InputFormatError, MissingInputError
 from trajprep.readers.base import SourceTables, scene_row, scenes_frame
 from trajprep.schema import TRACK_SCHEMA
@@ -47,24 +47,9 @@ OTHER_SCENES = {
 
 
 @pytest.fixture(scope="session")
-def tiny_blip2(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A random tiny BLIP-2 saved with save_pretrained (built once per session)."""
-    return build_tiny_blip2(tmp_path_factory.mktemp("models") / "tiny-blip2")
-
-
-@pytest.fixture(scope="session")
 def legacy_blip2(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The same, saved the old way (no <image> token, num_query_tokens or image_token_index)."""
     return build_tiny_blip2(tmp_path_factory.mktemp("models") / "legacy-blip2", seed=1, legacy=True)
-
-
-@pytest.fixture
-def env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict[str, str]:
-    """A private caption cache and an empty, offline Hugging Face cache (for the CLI and in-process)."""
-    values = {"TRAJPREP_CACHE": str(tmp_path / "cache"), "HF_HOME": str(tmp_path / "hf"), "HF_HUB_OFFLINE": "1"}
-    for name, value in values.items():
-        monkeypatch.setenv(name, value)
-    return values
 
 
 def copy_store(src: Path, dst: Path) -> Path:

@@ -31,7 +31,10 @@ def compile_in_background() -> None:
     """Start compiling the piece loop on a helper thread (LLVM runs without the GIL, so this overlaps
     with loading the inputs); the first use waits for it through the import lock."""
     if not jit_disabled():
-        threading.Thread(target=_import_jit, name="trajprep-jit", daemon=True).start()
+        # Not a daemon: a command that fails early exits while LLVM may still be compiling, and
+        # tearing LLVM down under a running compile crashes the interpreter (SIGSEGV instead of the
+        # error's exit status). Interpreter exit waits for it instead (~0.15 s at most).
+        threading.Thread(target=_import_jit, name="trajprep-jit", daemon=False).start()
 
 
 def _import_jit() -> None:
