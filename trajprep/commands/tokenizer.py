@@ -106,7 +106,7 @@ def report(tokenizer_dir: str, eval_file: str, eval_limit: int | None, as_json: 
 @tokenizer.command("check")
 @click.option("--config", "config_path", required=True, type=click.Path(dir_okay=False), help="Trainer config (`lmtraj-config-<metric>.json` from `trajprep export`).")
 @click.option("--fold", required=True, help="Fold the trainer will be run with (trainval.py --dataset).")
-@click.option("--records", type=click.IntRange(min=1), default=2000, show_default=True, help="Records of each file to tokenize.")
+@click.option("--records", type=click.IntRange(min=1), default=2000, show_default=True, help="Records of each file to tokenize (spread evenly over the file).")
 def check(config_path: str, fold: str, records: int) -> None:
     """Before training: load the config's tokenizer as the paper's trainer does on this transformers,
     tokenize the fold's train and val files with its max lengths, and decode the val answers with the

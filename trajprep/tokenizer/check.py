@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from itertools import islice
 from pathlib import Path
 
 from trajprep.errors import InputFormatError, MissingInputError, TrajprepError
@@ -41,19 +40,34 @@ class TrainerCheck:
 
 
 def _records(path: Path, limit: int) -> list[dict]:
-    out = []
-    with open(path, encoding="utf-8") as f:
-        for number, line in enumerate(islice(f, limit), start=1):
+    """``limit`` records spread evenly over the file (a multimodal file is grouped by task type, so
+    its first records would all be forecasts): the line starting after each of ``limit`` evenly
+    spaced byte offsets; the whole file when it has fewer lines."""
+    size = path.stat().st_size
+    out: list[dict] = []
+    with open(path, "rb") as f:
+        starts = sorted({size * i // limit for i in range(limit)})
+        last_end = -1
+        for offset in starts:
+            if offset <= last_end:
+                continue
+            f.seek(offset)
+            if offset:
+                f.readline()  # the rest of the line the offset fell into
+            line = f.readline()
+            last_end = f.tell() - 1
+            if not line.strip():
+                continue
             try:
                 out.append(json.loads(line))
             except json.JSONDecodeError as exc:
-                raise InputFormatError(path, number, line[:60], f"not a JSON record ({exc.msg})") from None
+                raise InputFormatError(path, None, line[:60], f"not a JSON record near byte {offset} ({exc.msg})") from None
     return out
 
 
 def check_trainer_config(config_path: Path, fold: str, limit: int = 2000) -> TrainerCheck:
-    """Load the config's tokenizer as the trainer does and run its preprocessing and decoding on the
-    first ``limit`` records of the fold's train and val files."""
+    """Load the config's tokenizer as the trainer does and run its preprocessing and decoding on
+    ``limit`` records spread over each of the fold's train and val files."""
     config_path = Path(config_path)
     if not config_path.is_file():
         raise MissingInputError(config_path, "trainer config")
