@@ -124,3 +124,19 @@ def test_blank_lines_keep_line_numbers(tmp_path: Path) -> None:
     path.write_text("1\n2\n0\n\n3\n4\n20\n")
     values, x_lines, f_lines = read_annotation(path)
     assert values.tolist() == [[1, 2, 0], [3, 4, 20]] and x_lines.tolist() == [1, 5] and f_lines.tolist() == [3, 7]
+
+
+def test_a_gcs_option_reingests_only_gcs(tmp_path: Path, data_root: Path, cli) -> None:
+    """Each reader records only the options it reads (its ``OPTIONS``): changing --gcs-max-frame
+    rebuilds GCS and leaves the ETH/UCY tracks untouched (same file, not rewritten)."""
+    store = tmp_path / "store"
+    cli("ingest", "--data", data_root, "--out", store, "eth-ucy", "gcs")
+    eth = store / "tracks" / "eth-ucy.parquet"
+    before = (eth.stat().st_ino, eth.read_bytes())
+    proc = cli("ingest", "--data", data_root, "--out", store, "--gcs-max-frame", "50000", "eth-ucy", "gcs")
+    assert "eth-ucy: inputs unchanged, nothing to do" in proc.stdout
+    assert "gcs: " in proc.stdout and "gcs: inputs unchanged" not in proc.stdout
+    assert (eth.stat().st_ino, eth.read_bytes()) == before
+    manifest = json.loads((store / "manifest.json").read_text())
+    assert manifest["datasets"]["gcs"]["options"]["gcs_max_frame"] == 50000
+    assert "gcs_max_frame" not in manifest["datasets"]["eth-ucy"]["options"]

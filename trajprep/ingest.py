@@ -40,14 +40,16 @@ def ingest(
         hashes: dict[str, list[dict[str, str]]] = {}
         todo: list[str] = []
         unchanged: list[str] = []
+        used: dict[str, dict[str, object]] = {}
         for name, reader in readers.items():
             hashes[name] = [input_record(p, data_root) for p in reader.inputs(data_root, options)]
+            used[name] = options.to_dict(reader.OPTIONS)
             old = previous["datasets"].get(name) if previous else None
             same = (
                 old is not None
                 and previous.get("trajprep_version") == __version__
                 and old.get("inputs") == hashes[name]
-                and old.get("options") == options.to_dict()
+                and old.get("options") == used[name]
             )
             (unchanged if same else todo).append(name)
         if not todo:
@@ -57,6 +59,6 @@ def ingest(
             with processing(data_root / name):
                 produced[name] = readers[name].read(data_root, options)
         manifest = write_store(
-            od, produced, data_root=data_root, options=options.to_dict(), input_hashes=hashes, fresh=overwrite
+            od, produced, data_root=data_root, options=used, input_hashes=hashes, fresh=overwrite
         )
     return IngestResult(out, tuple(todo), tuple(unchanged), manifest)

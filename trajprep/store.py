@@ -56,14 +56,15 @@ def write_store(
     produced: dict[str, SourceTables],
     *,
     data_root: Path,
-    options: dict[str, object],
+    options: dict[str, dict[str, object]],
     input_hashes: dict[str, list[dict[str, str]]],
     fresh: bool = False,
 ) -> dict[str, object]:
     """Write (or extend) the store at ``out`` with the datasets in ``produced``.
 
     Datasets already in the store and not in ``produced`` are kept as they are, unless ``fresh``.
-    Every new file is written and fsynced under a temporary name first; only when all are complete
+    ``options``: what each dataset was read with, ``{dataset: {option: value}}`` (a dataset missing
+    from it records ``{}``). Every new file is written and fsynced under a temporary name first; only when all are complete
     are they renamed into place, and the manifest goes last, so an interrupted run leaves the old
     store readable (its manifest still describes it). Files trajprep did not write are left alone.
     """
@@ -88,7 +89,7 @@ def write_store(
                 "scenes": tables.scenes.height,
                 "agents": int(tables.scenes["agents"].sum()),
                 "inputs": input_hashes[name],
-                "options": options,
+                "options": options.get(name, {}),
             }
             kept_scenes.append(tables.scenes)
         scenes = pl.concat([conform(s, SCENE_SCHEMA) for s in kept_scenes]).sort(["dataset", "scene", "subset"])

@@ -1,5 +1,6 @@
-"""One module per source format; each exposes ``NAME``, ``inputs(data_root, options)`` and
-``read(data_root, options) -> SourceTables`` (see :mod:`trajprep.readers.base`)."""
+"""One module per source format; each exposes ``NAME``, ``OPTIONS`` (the :class:`IngestOptions`
+fields it reads), ``inputs(data_root, options)`` and ``read(data_root, options) -> SourceTables``
+(see :mod:`trajprep.readers.base`)."""
 
 from __future__ import annotations
 

@@ -56,8 +56,11 @@ class IngestOptions:
         if not (isinstance(self.max_image_pixels, int) and not isinstance(self.max_image_pixels, bool) and self.max_image_pixels > 0):
             raise TrajprepError(f"IngestOptions.max_image_pixels must be a positive integer, not {self.max_image_pixels!r}")
 
-    def to_dict(self) -> dict[str, object]:
-        return dict(self.__dict__)
+    def to_dict(self, fields: tuple[str, ...] | None = None) -> dict[str, object]:
+        """The options (only ``fields``, a reader's ``OPTIONS``, when given), as recorded in the manifest."""
+        if fields is None:
+            return dict(self.__dict__)
+        return {name: getattr(self, name) for name in fields}
 
 
 @dataclass

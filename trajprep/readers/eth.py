@@ -47,6 +47,8 @@ from trajprep.readers.text import (
 )
 
 NAME = "eth"
+# the IngestOptions fields this reader reads: only a change to these re-ingests it
+OPTIONS = ('max_abs_coordinate', 'max_image_pixels')
 BASE = Path("eth-official") / "ewap_dataset"
 
 # sequence -> (video fps, frames between two annotations, benchmark scene)

@@ -27,6 +27,8 @@ from trajprep.readers.base import (
 from trajprep.readers.text import MAX_ABS_COORDINATE, check_frame_grid, read_track_table
 
 NAME = "eth-ucy"
+# the IngestOptions fields this reader reads: only a change to these re-ingests it
+OPTIONS = ('max_abs_coordinate', 'max_image_pixels')
 
 # The benchmark's convention (LMTraj, Social-GAN): scenes filmed from the same camera share one image.
 IMAGE_GROUPS: dict[str, str] = {

@@ -38,6 +38,8 @@ from trajprep.readers.resample import grid_frames, group_bounds, inside_grid, in
 from trajprep.readers.text import MAX_ABS_COORDINATE, MAX_FRAME, parse_integer_lines, parse_number, read_bytes, read_text
 
 NAME = "gcs"
+# the IngestOptions fields this reader reads: only a change to these re-ingests it
+OPTIONS = ('gcs_max_frame', 'gcs_frame_step', 'max_abs_coordinate', 'max_image_pixels')
 SCENE = "grand_central"
 BASE = Path("gcs")
 FPS = 25.0

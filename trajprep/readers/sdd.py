@@ -44,6 +44,8 @@ from trajprep.readers.text import (
 )
 
 NAME = "sdd"
+# the IngestOptions fields this reader reads: only a change to these re-ingests it
+OPTIONS = ('sdd_frame_step', 'max_abs_coordinate', 'max_image_pixels')
 BASE = Path("sdd")
 FPS = 30.0
 ID_STRIDE = 1000

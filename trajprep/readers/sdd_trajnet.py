@@ -23,6 +23,8 @@ from trajprep.readers.sdd import FPS, load_scales, reference_image, scaled_metre
 from trajprep.readers.text import check_frame_grid, read_track_table
 
 NAME = "sdd-trajnet"
+# the IngestOptions fields this reader reads: only a change to these re-ingests it
+OPTIONS = ('max_abs_coordinate', 'max_image_pixels')
 BASE = Path("sdd") / "trajnet-ynet-pixel"
 SUBSETS = ("train", "test")
 FRAME_STEP = 12

@@ -52,6 +52,8 @@ from trajprep.readers.resample import grid_frames, group_bounds, inside_grid, in
 from trajprep.readers.text import MAX_ABS_COORDINATE, MAX_FRAME, NUMBER, check_whitespace, parse_number, read_text
 
 NAME = "ucy"
+# the IngestOptions fields this reader reads: only a change to these re-ingests it
+OPTIONS = ('ucy_frame_step', 'max_abs_coordinate', 'max_image_pixels')
 BASE = Path("ucy-official")
 FPS = 25.0
 FRAME_W, FRAME_H = 720, 576
