@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from trajprep import prompts
-from trajprep.answers import (
+from trajprep.eval.answers import (
     ANSWER_TYPES,
     MAX_ANSWER_CHARS,
     AnswerError,

@@ -185,7 +185,7 @@ def test_plot_labels_histograms(eth_ucy_store: Path, cli, tmp_path: Path) -> Non
 
 def test_pixel_answers_against_exact_metres(shared_root: Path, eth_ucy_store: Path, data_root: Path, cli, tmp_path: Path) -> None:
     """--metre-truth: golden pixel answers scored against the metre file's truth cost the quantisation only."""
-    from trajprep.answers import to_metres
+    from trajprep.eval.answers import to_metres
     from trajprep.readers.base import load_homography_txt
 
     pixel, metre = (golden_records(shared_root, f"eth-test-8-12-{u}.json") for u in ("pixel", "meter"))

@@ -25,7 +25,7 @@ def model_predictions(view, predictions: Path, corpus: Path, coords: str) -> np.
     """
     import json
 
-    from trajprep.answers import IMAGE_SCALE, AnswerError, parse_forecast, to_metres
+    from trajprep.eval.answers import IMAGE_SCALE, AnswerError, parse_forecast, to_metres
     from trajprep.eval.predictions import corpus_coords, load_predictions
 
     kind = corpus_coords(corpus, coords)

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trajprep.answers import (
+from trajprep.eval.answers import (
     ANSWER_TYPES,
     IMAGE_SCALE,
     AnswerError,
