@@ -227,14 +227,23 @@ def test_other_readers_refuse_overflow_and_underflow(tmp_path: Path, kind: str, 
     """The same rules in obsmat.txt, destinations.txt, .vsp, SDD annotations and GCS annotations."""
     path = tmp_path / ("000001.txt" if kind == "gcs" else f"{kind}.txt")
     path.write_text(content)
-    call = {
+    refused(lambda: read_kind(kind, path, tmp_path), path, line, problem, value)
+
+
+def read_kind(kind: str, path: Path, tmp_path: Path):
+    """Parse ``path`` with the reader function of input kind ``kind``."""
+    return {
+        "trajnet": lambda: read_track_table(path),
         "obsmat": lambda: read_obsmat(path),
         "destinations": lambda: read_destinations(path),
-        "vsp": lambda: parse_vsp(path),
+        "groups": lambda: read_groups(path, np.array([1, 2])),
         "sdd": lambda: parse_annotations(path),
+        "vsp": lambda: parse_vsp(path),
+        "h_sdd": lambda: h_sdd_ratios(path),
+        "scales": lambda: estimated_scales(path),
+        "homography": lambda: load_homography_txt(path),
         "gcs": lambda: gcs_read_one(tmp_path, path),
-    }[kind]
-    refused(call, path, line, problem, value)
+    }[kind]()
 
 
 def gcs_read_one(tmp_path: Path, path: Path):
@@ -397,20 +406,8 @@ def test_empty_files_are_errors(tmp_path: Path, kind: str, content: str, problem
     """Every input kind without a data row (empty, blank lines only, a header only, zero splines) is refused."""
     path = tmp_path / ("000001.txt" if kind == "gcs" else f"{kind}.txt")
     path.write_text(content)
-    call = {
-        "trajnet": lambda: read_track_table(path),
-        "obsmat": lambda: read_obsmat(path),
-        "destinations": lambda: read_destinations(path),
-        "groups": lambda: read_groups(path, np.array([1, 2])),
-        "sdd": lambda: parse_annotations(path),
-        "vsp": lambda: parse_vsp(path),
-        "h_sdd": lambda: h_sdd_ratios(path),
-        "scales": lambda: estimated_scales(path),
-        "homography": lambda: load_homography_txt(path),
-        "gcs": lambda: gcs_read_one(tmp_path, path),
-    }[kind]
     with pytest.raises(InputFormatError) as info:
-        call()
+        read_kind(kind, path, tmp_path)
     assert info.value.path == path and problem in info.value.problem
 
 
