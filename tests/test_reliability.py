@@ -312,21 +312,25 @@ def test_interrupt_and_terminate_remove_temporaries(small_train_store: Path, tmp
 
 
 def test_a_second_writer_is_refused_while_the_first_runs(small_train_store: Path, tmp_path: Path, cli) -> None:
-    """Two real processes at once: a second export into the same --out, and an ingest into the
-    store that an export is reading, are refused (exit 2; the writer's pid named) while the first
-    export runs; the first one finishes normally, and a later export proceeds (the lock is gone)."""
+    """Real processes at once: while a first export is paused mid-file (SIGSTOP: it keeps its locks),
+    a second export into the same --out and an ingest into the store it reads are refused (exit 2;
+    the writer's pid named); the first one then finishes normally, and a later export proceeds."""
     store = tmp_path / "store"
     cli("ingest", "--data", small_train_store.parent / "data", "--out", store, "eth-ucy")
     out = tmp_path / "corpus"
     first = popen("export", "--store", store, "--out", out, "--folds", "eth", "--phases", "train", "--jobs", "1",
-                  "--variants", "meter,meter-multimodal,meter-nocontext,meter-multimodal-nocontext")
+                  "--variants", "meter,meter-multimodal")
     end = time.monotonic() + 60
     while not temporaries(out) and first.poll() is None and time.monotonic() < end:
         time.sleep(0.001)
-    second = popen("export", "--store", store, "--out", out, "--folds", "eth", "--phases", "test")
-    ingest = popen("ingest", "--data", small_train_store.parent / "data", "--out", store, "--overwrite", "eth-ucy")
-    second_err, ingest_err = second.communicate(timeout=120)[1], ingest.communicate(timeout=120)[1]
-    assert first.poll() is None, "the first export ended before the others were refused; the test proves nothing"
+    assert first.poll() is None, "the first export ended before it could be paused"
+    first.send_signal(signal.SIGSTOP)  # paused mid-file, still holding its locks: no race with the others
+    try:
+        second = popen("export", "--store", store, "--out", out, "--folds", "eth", "--phases", "test")
+        ingest = popen("ingest", "--data", small_train_store.parent / "data", "--out", store, "--overwrite", "eth-ucy")
+        second_err, ingest_err = second.communicate(timeout=120)[1], ingest.communicate(timeout=120)[1]
+    finally:
+        first.send_signal(signal.SIGCONT)
     _, err = first.communicate(timeout=300)
     assert first.returncode == 0, err
     assert second.returncode == 2 and f"another trajprep process is writing it (pid {first.pid}: trajprep export)" in second_err, second_err

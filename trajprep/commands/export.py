@@ -11,7 +11,7 @@ import click
 
 from labels import PROFILES
 from trajprep.commands.common import store_option
-from trajprep.corpus.export import PLAIN_BYTES_PER_SECOND, ExportOptions, Exporter, default_window, split_phases
+from trajprep.corpus.export import PLAIN_BYTES_PER_SECOND, ExportOptions, Exporter, default_window, free_bytes, split_phases
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.writer import COMPRESSORS
 from trajprep.splits import SPLITS
@@ -111,9 +111,7 @@ def export(
         for r in results:
             state = "finished, would be skipped" if r.skipped else f"~{r.bytes / 1e6:,.1f} MB, ~{r.seconds:.0f} s"
             click.echo(f"{r.name}: {r.records:,} records ({state})")
-        import shutil
-
-        free = shutil.disk_usage(next((p for p in Path(out).absolute().parents if p.exists()), Path("/")) if not Path(out).exists() else out).free
+        free = free_bytes(Path(out))
         click.echo(
             f"dry run: {len(planned)} to write, {len(results) - len(planned)} finished; ~{sum(r.bytes for r in planned) / 1e9:,.2f} GB, "
             f"~{sum(r.seconds for r in planned) / 60:,.1f} min at {PLAIN_BYTES_PER_SECOND / 1e9:.2f} GB/s; {free / 1e9:,.2f} GB free; nothing written"

@@ -350,14 +350,15 @@ class Exporter:
                     labels = compute_labels(phase.windows, phase.prompts, self.options.profile)
             contexts = {v.name: file_context(phase, v, caption_texts, labels) for v in todo}
             records = {v: sum(contexts[v.name].records_per_target(k) for k in v.tasks) * contexts[v.name].num_targets for v in todo}
-            roomy = not self.options.dry_run and sum(records.values()) * RECORD_BYTES_BOUND < shutil.disk_usage(self.out).free
-            estimates = {} if roomy else {v: estimate_bytes(contexts[v.name], self.options.compress) for v in todo}
+            roomy = not self.options.dry_run and sum(records.values()) * RECORD_BYTES_BOUND < free_bytes(self.out)
+            needed = self.options.dry_run or (self.options.space_check and not roomy)
+            estimates = {v: estimate_bytes(contexts[v.name], self.options.compress) for v in todo} if needed else {}
             if self.options.dry_run:
                 for v in todo:
                     results[v] = FileResult(names[v], False, records[v], estimates[v], estimates[v] / PLAIN_BYTES_PER_SECOND, planned=True)
                 ok = True
                 return [results[v] for v in variants]
-            if self.options.space_check and not roomy:
+            if needed:
                 self._check_space({names[v]: estimates[v] for v in todo})
             runner = make_runner(contexts, jobs)
             plans = {v: plan_chunks(v.name, contexts[v.name], runner.chunk_bytes) for v in todo}
@@ -434,7 +435,7 @@ class Exporter:
     def _check_space(self, estimates: dict[str, int]) -> None:
         """Refuse before writing when the filesystem of the output lacks room for ``estimates``."""
         need = int(sum(estimates.values()) * SPACE_MARGIN) + SPACE_RESERVE
-        free = shutil.disk_usage(self.out).free
+        free = free_bytes(self.out)
         if need > free:
             largest = max(estimates, key=estimates.get)
             hint = "" if self.options.compress else "; --compress zstd needs ~18x less"
@@ -443,6 +444,13 @@ class Exporter:
                 f"~{estimates[largest] / 1e9:,.2f} GB), {free / 1e9:,.2f} GB free{hint} "
                 "(--dry-run prints the plan; --no-space-check skips this check)"
             )
+
+
+def free_bytes(path: Path) -> int:
+    """Free bytes on the filesystem that holds (or will hold) ``path``."""
+    path = Path(path).absolute()
+    existing = next((p for p in (path, *path.parents) if p.exists()), Path("/"))
+    return shutil.disk_usage(existing).free
 
 
 def estimate_bytes(ctx: FileContext, compress: str | None, blocks: int = SAMPLE_BLOCKS, block: int = SAMPLE_BLOCK) -> int:

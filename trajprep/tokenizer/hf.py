@@ -175,18 +175,6 @@ class TokenizerLoadError(TrajprepError):
     """The tokenizer directory cannot serve the requested trainer setting on this transformers."""
 
 
-def transformers_major() -> int:
-    """The installed transformers' major version."""
-    import transformers
-
-    return int(transformers.__version__.split(".")[0])
-
-
-def recommended_use_slow_tokenizer() -> bool:
-    """The paper's setting (slow) where the installed transformers can give it (4.x), else fast."""
-    return transformers_major() < 5
-
-
 def load_tokenizer(directory: Path | str, use_slow_tokenizer: bool = False, *, attach_sp_model: bool = False):
     """Load a trajprep tokenizer directory as the paper's trainer does
     (``AutoTokenizer.from_pretrained(dir, use_fast=not use_slow_tokenizer)``), failing *here*, with the
