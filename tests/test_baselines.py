@@ -112,3 +112,39 @@ def test_sdd_trajnet_baselines_in_pixels(store_of, cli, tmp_path: Path) -> None:
         for method, (ade, fde) in figures.items():
             got = table["methods"][method]["sdd"]
             assert (round(got["ade"], 2), round(got["fde"], 2)) == (ade, fde)
+
+
+def test_gcs_baselines_per_split(store_of, cli, tmp_path: Path) -> None:
+    """GCS test windows in pixels, >= 2 pedestrians (the paper's loader), under both registered splits.
+    ``gcs-files`` (6:2:2 by pedestrian in annotation-file order, the authors' published script, NPSN #5 /
+    LMTrajectory #20) is protocol G3 of docs/sdd-gcs-protocol.md: the paper prints Stop 76.0/138.8,
+    Linear 18.9/40.7, Kalman 18.3/39.4 — Stop ADE matched, the rest 0.5-1.7 px high. ``gcs-time`` is G1."""
+    store = store_of("gcs")
+    expected = {
+        "gcs-files": (150_230, {"stop": (76.00, 139.32), "linear": (20.41, 42.44), "kalman": (19.71, 41.00)}),
+        "gcs-time": (283_036, {"stop": (63.88, 117.32), "linear": (17.75, 36.79), "kalman": (16.96, 35.23)}),
+    }
+    for split, (targets, figures) in expected.items():
+        out = tmp_path / f"{split}.json"
+        cli("eval", "baselines", "--store", store, "--split", split, "--methods", "stop,linear,kalman", "--json", out)
+        table = json.loads(out.read_text())
+        assert table["units"] == "px" and table["targets"] == {"gcs": targets}
+        for method, (ade, fde) in figures.items():
+            got = table["methods"][method]["gcs"]
+            assert (round(got["ade"], 2), round(got["fde"], 2)) == (ade, fde), (split, method)
+
+
+def test_gcs_files_phases_partition_the_pedestrians(store_of) -> None:
+    """Every GCS pedestrian is in exactly one phase of ``gcs-files``, 60/20/20 by count, in id order."""
+    import polars as pl
+
+    from trajprep.splits import get_split, split_tracks
+    from trajprep.store import TrackStore
+
+    store = TrackStore.open(store_of("gcs"))
+    split = get_split("gcs-files")
+    agents = {phase: split_tracks(store, split.parts(store, "gcs", phase)[0], ["agent_id"])["agent_id"].unique().sort().to_list() for phase in split.phases}
+    everyone = store.scan("gcs").select(pl.col("agent_id").unique()).collect()["agent_id"].sort().to_list()
+    assert agents["train"] + agents["val"] + agents["test"] == everyone
+    n = len(everyone)
+    assert (len(agents["train"]), len(agents["val"])) == (int(n * 0.6), int(n * 0.8) - int(n * 0.6))

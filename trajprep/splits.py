@@ -52,8 +52,9 @@ def get_split(name: str | SplitSpec, readers: Sequence[type[Reader]] = READERS) 
 
 def split_tracks(store: TrackStore, part: SplitPart, columns: Sequence[str] | None = None) -> pl.DataFrame:
     """The tracks of one split part, sorted by (agent, frame); ``columns``: only these (and ``frame``)."""
-    if columns is not None and "frame" not in columns:
-        columns = ("frame", *columns)
+    if columns is not None:
+        needed = ("frame", "agent_id") if part.by_agent else ("frame",)
+        columns = (*(c for c in needed if c not in columns), *columns)
     return part.select(store.tracks(part.dataset, part.scene, part.subset, columns))
 
 

@@ -21,7 +21,7 @@ import struct
 import warnings
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, ClassVar
@@ -150,20 +150,45 @@ class SourceTables:
 
 @dataclass(frozen=True)
 class SplitPart:
-    """Rows of one stored scene file, optionally restricted to ``frame_min <= frame < frame_max``."""
+    """Rows of one stored scene file, optionally restricted to ``frame_min <= frame < frame_max`` and
+    to the agents ``agent_min <= agent_id < agent_max`` (a split by pedestrian)."""
 
     dataset: str
     scene: str
     subset: str
     frame_min: int | None = None
     frame_max: int | None = None
+    agent_min: int | None = None
+    agent_max: int | None = None
+
+    @property
+    def by_agent(self) -> bool:
+        return self.agent_min is not None or self.agent_max is not None
 
     def select(self, tracks: pl.DataFrame) -> pl.DataFrame:
         if self.frame_min is not None:
             tracks = tracks.filter(pl.col("frame") >= self.frame_min)
         if self.frame_max is not None:
             tracks = tracks.filter(pl.col("frame") < self.frame_max)
+        if self.agent_min is not None:
+            tracks = tracks.filter(pl.col("agent_id") >= self.agent_min)
+        if self.agent_max is not None:
+            tracks = tracks.filter(pl.col("agent_id") < self.agent_max)
         return tracks
+
+    def describe(self) -> dict[str, object]:
+        """The part as manifests and export keys record it (the agent bounds only where set, so the
+        entries of frame-only splits stay what they were).
+
+        >>> SplitPart("gcs", "grand_central", "all", agent_min=10148).describe()
+        {'dataset': 'gcs', 'scene': 'grand_central', 'subset': 'all', 'frame_min': None, 'frame_max': None, 'agent_min': 10148, 'agent_max': None}
+        >>> SplitPart("eth", "biwi_eth", "all").describe()
+        {'dataset': 'eth', 'scene': 'biwi_eth', 'subset': 'all', 'frame_min': None, 'frame_max': None}
+        """
+        described = asdict(self)
+        if not self.by_agent:
+            del described["agent_min"], described["agent_max"]
+        return described
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ Metres: ``gcs/H.json``'s ``homog`` maps image pixels to world metres (verified: 
 Pixels are interpolated first and then mapped (the annotation is in pixels).
 
 Split ``gcs-time`` (one fold, ``gcs``): train/val/test 6:2:2 by time (:func:`gcs_time_boundaries`).
+Split ``gcs-files``: 6:2:2 by pedestrian in annotation-file order (:func:`gcs_file_boundaries`), the
+authors' published recipe and the nearest protocol found to the paper's GCS zero-shot rows.
 """
 
 from __future__ import annotations
@@ -215,16 +217,52 @@ def gcs_time_boundaries(first_frame: int, last_frame: int, ratios: tuple[float, 
 
 
 def gcs_parts(store: TrackStore, fold: str, phase: str, ratios: tuple[float, float, float] = GCS_RATIOS) -> list[SplitPart]:
-    if fold != "gcs":
-        raise SplitError(f"gcs-time has one fold, 'gcs' (got {fold!r})")
+    _check_phase("gcs-time", fold, phase)
     phases = ("train", "val", "test")
-    if phase not in phases:
-        raise SplitError(f"gcs-time has phases train, val, test (got {phase!r})")
     frames = store.scan("gcs").select(pl.col("frame").min().alias("lo"), pl.col("frame").max().alias("hi")).collect()
     bounds = gcs_time_boundaries(int(frames["lo"][0]), int(frames["hi"][0]), ratios)
     i = phases.index(phase)
     scenes = store.scenes_table().filter(pl.col("dataset") == "gcs")
     return [SplitPart("gcs", s, sub, bounds[i], bounds[i + 1]) for s, sub in zip(scenes["scene"], scenes["subset"])]
+
+
+def _check_phase(split: str, fold: str, phase: str) -> int:
+    if fold != "gcs":
+        raise SplitError(f"{split} has one fold, 'gcs' (got {fold!r})")
+    phases = ("train", "val", "test")
+    if phase not in phases:
+        raise SplitError(f"{split} has phases train, val, test (got {phase!r})")
+    return phases.index(phase)
+
+
+def gcs_file_boundaries(agent_ids: np.ndarray, ratios: tuple[float, float, float] = GCS_RATIOS) -> list[int]:
+    """Agent-id boundaries [a0, a1, a2, a3] so that phase i holds the agents ``a_i <= id < a_(i+1)``:
+    the first 60 % of the pedestrians in file order, the next 20 %, the last 20 %, cut at
+    ``sorted_ids[int(n * ratio)]`` as the authors' script indexes its pedestrians.
+
+    >>> gcs_file_boundaries(np.arange(1, 11))
+    [1, 7, 9, 11]
+    """
+    if abs(sum(ratios) - 1.0) > 1e-9 or min(ratios) < 0:
+        raise SplitError(f"GCS split ratios must be non-negative and sum to 1 (got {ratios})")
+    ids = np.unique(agent_ids)
+    if len(ids) == 0:
+        raise SplitError("gcs-files: the store holds no GCS pedestrian")
+    n = len(ids)
+    return [int(ids[0]), int(ids[int(n * ratios[0])]), int(ids[int(n * (ratios[0] + ratios[1]))]), int(ids[-1]) + 1]
+
+
+def gcs_file_parts(store: TrackStore, fold: str, phase: str, ratios: tuple[float, float, float] = GCS_RATIOS) -> list[SplitPart]:
+    """Split ``gcs-files``: 6:2:2 by pedestrian in the order of the annotation files (the authors'
+    published GCS script reads ``sorted(os.listdir(...))`` and appends the files one after another:
+    NPSN issue #5, LMTrajectory issue #20). Every track stays whole; a phase's windows hold only its
+    own pedestrians. The closest protocol found to the paper's GCS zero-shot rows
+    (docs/sdd-gcs-protocol.md, G3), not an exact match."""
+    i = _check_phase("gcs-files", fold, phase)
+    agents = store.scan("gcs").select(pl.col("agent_id").unique()).collect()["agent_id"].to_numpy()
+    bounds = gcs_file_boundaries(agents, ratios)
+    scenes = store.scenes_table().filter(pl.col("dataset") == "gcs")
+    return [SplitPart("gcs", s, sub, agent_min=bounds[i], agent_max=bounds[i + 1]) for s, sub in zip(scenes["scene"], scenes["subset"])]
 
 
 @dataclass(frozen=True)
@@ -239,7 +277,13 @@ class GcsReader(Reader):
     name = "gcs"
     Options = GcsOptions
     options: GcsOptions
-    splits = (SplitSpec("gcs-time", "gcs", ("gcs",), ("train", "val", "test"), gcs_parts, "GCS 6:2:2 by time (frames cut at two instants)"),)
+    splits = (
+        SplitSpec("gcs-time", "gcs", ("gcs",), ("train", "val", "test"), gcs_parts, "GCS 6:2:2 by time (frames cut at two instants)"),
+        SplitSpec(
+            "gcs-files", "gcs", ("gcs",), ("train", "val", "test"), gcs_file_parts,
+            "GCS 6:2:2 by pedestrian in annotation-file order (the authors' published script; nearest to the paper's zero-shot rows)",
+        ),
+    )
 
     def inputs(self, data_root: Path) -> list[Path]:
         return existing_inputs([p for _, p in annotation_files(data_root)] + [data_root / BASE / "H.json", data_root / BASE / "reference.jpg"])
