@@ -8,6 +8,9 @@
     workers and ``DataCollatorForSeq2Seq`` batches of 64 (T5's byte tokenizer, which needs no
     files) — records per second seen by the trainer (worker start included and excluded) and the
     peak RSS of each worker (sampled every 50 ms from ``/proc``);
+(2b) the same through the Arrow path (``arrow=True`` / ``tables=True``): the Arrow-backed HF dataset in
+    batches of 1,024 records as tables (``.with_format("arrow").batch(1024)``: one row of list columns
+    per batch, the datasets convention) and ``TorchRecordDataset(tables=True)`` (one table per chunk);
 (3) for comparison, the file export's per-core rate from ``benchmarks/export.py`` (b) is
     10.78 GB / ~30 s on 2 cores ≈ 0.18 GB/s per core ≈ 100 k records/s per core.
 
@@ -131,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
 
     import torch.utils.data
 
-    from trajprep.corpus.iterable import hf_iterable_dataset
+    from trajprep.corpus.iterable import TorchRecordDataset, hf_iterable_dataset
     from trajprep.corpus.stream import CorpusStream
     from trajprep.corpus.variants import Variant
     from trajprep.store import TrackStore
@@ -169,6 +172,15 @@ def main(argv: list[str] | None = None) -> None:
                 lambda batch: int(batch["input_ids"].shape[0]),
             ),
         }
+        arrow = hf_iterable_dataset(store, args.split, args.fold, args.phase, args.variant, n_shards=args.shards, augment=args.augment, arrow=True)
+        loaders["arrow_hf_batches_of_1024"] = (
+            torch.utils.data.DataLoader(arrow.with_format("arrow").batch(1024), batch_size=None, num_workers=args.workers, multiprocessing_context="spawn"),
+            lambda table: len(table.column("id")[0]),
+        )
+        tables = TorchRecordDataset(store, args.split, args.fold, args.phase, args.variant, n_shards=args.shards, augment=args.augment, tables=True)
+        loaders["arrow_torch_tables"] = (
+            torch.utils.data.DataLoader(tables, batch_size=None, num_workers=args.workers, multiprocessing_context="spawn"), lambda table: table.num_rows,
+        )
         # the same records read from a JSON Lines file (what the paper's trainer reads), same loaders
         import datasets
 

@@ -73,6 +73,30 @@ def test_dask_engine_writes_the_local_engines_bytes(cli, cluster, eth_ucy_store:
         assert b"".join(dask[f"eth-test-8-12-pixel-{i:05d}-of-00003.json"] for i in range(3)) == golden
 
 
+@pytest.mark.parametrize("extra", [["--compress", "zstd"], ["--format", "parquet"]], ids=["zstd", "parquet"])
+def test_without_the_whole_digest_both_engines_write_the_same_shards(cli, cluster, eth_ucy_store: Path, tmp_path: Path, extra: list[str]) -> None:
+    """--no-whole-digest (no serial pass over the content on the client): the engines still agree byte
+    for byte, each shard keeps its content sha256, the whole file's is null — and parquet, whose JSON
+    content the client cannot read back, can now be written in shards on the cluster."""
+    address, _ = cluster
+    args = ["--shards", "3", "--no-whole-digest", *extra]
+    export(cli, eth_ucy_store, tmp_path / "local", *args)
+    export(cli, eth_ucy_store, tmp_path / "dask", *args, *on_dask(address))
+    local, dask = files_of(tmp_path / "local"), files_of(tmp_path / "dask")
+    assert sorted(dask) == sorted(local) and len(dask) == 2 * 3 + 3
+    for name in local:
+        assert dask[name] == local[name], name
+    entries = json.loads(local["manifest.json"])["files"]
+    for entry in entries.values():
+        assert entry["content_sha256"] is None and len(entry["shards"]) == 3
+        assert all(len(shard["content_sha256"]) == 64 for shard in entry["shards"])
+    assert "per shard" in local["README.md"].decode()
+    if extra[0] == "--format":  # with the whole digest, parquet shards stay refused on the cluster
+        refused = export(cli, eth_ucy_store, tmp_path / "parquet", "--shards", "3", *extra, *on_dask(address), check=False)
+        assert refused.returncode != 0 and "--no-whole-digest" in refused.stderr
+        assert not (tmp_path / "parquet").exists() or not any(p.suffix == ".parquet" for p in (tmp_path / "parquet").iterdir())
+
+
 def _arm_crash(marker: str, shard: str) -> None:
     """On every worker: the first process to finish writing ``shard`` (all its bytes in the temporary
     file, not yet renamed) notes what is on disk and dies without cleaning up (os._exit)."""

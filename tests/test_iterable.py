@@ -101,3 +101,35 @@ def test_ranks_and_workers_see_every_record_once(eth_ucy_store: Path, golden: li
     assert sorted(seen) == everything
     with pytest.raises(ValueError, match="rank"):
         TorchRecordDataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter", rank=2, world_size=2)
+
+
+@pytest.mark.parametrize("variant", ["meter-multimodal", "pixel"])
+def test_arrow_tables_hold_the_files_records(eth_ucy_store: Path, shared_root: Path, variant: str) -> None:
+    """The Arrow path (tables cross a DataLoader as buffers): the Arrow-backed HF dataset iterated
+    plainly, as tables, and tokenized; and TorchRecordDataset(tables=True) through 2 spawned workers —
+    all hold the golden file's records, typed as the parquet export types them."""
+    import pyarrow as pa
+
+    from trajprep.corpus.parquet import record_schema
+
+    path = shared_root / "golden" / "eth-test" / f"eth-test-8-12-{variant}.json"
+    golden = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()]
+    schema = record_schema("pixel" if variant.startswith("pixel") else "meter")
+    ds = hf_iterable_dataset(eth_ucy_store, "leave-one-out", "eth", "test", variant, n_shards=4, arrow=True)
+    assert ds.n_shards == 4 and list(ds) == golden
+    tables = list(ds.with_format("arrow").iter(batch_size=100))
+    assert all(t.num_rows <= 100 for t in tables) and pa.concat_tables(tables).to_pylist() == golden
+
+    tokenizer = ByT5Tokenizer()
+
+    def tokenize(batch: dict[str, list]) -> dict[str, list]:
+        return {"input_ids": tokenizer(batch["observation"])["input_ids"], "labels": tokenizer(text_target=batch["forecast"])["input_ids"]}
+
+    tokenized = list(ds.map(tokenize, batched=True, remove_columns=list(golden[0])))
+    assert tokenized == [{"input_ids": tokenizer(r["observation"])["input_ids"], "labels": tokenizer(text_target=r["forecast"])["input_ids"]} for r in golden]
+
+    plain = TorchRecordDataset(eth_ucy_store, "leave-one-out", "eth", "test", variant, n_shards=5, tables=True)
+    loader = torch.utils.data.DataLoader(plain, batch_size=None, num_workers=2, multiprocessing_context="spawn")
+    received = list(loader)
+    assert all(isinstance(t, pa.Table) and t.schema == schema for t in received)
+    assert sorted((row for t in received for row in t.to_pylist()), key=key) == sorted(golden, key=key)

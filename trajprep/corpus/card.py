@@ -65,8 +65,9 @@ def dataset_card(manifest: dict) -> str:
     for name, e in files.items():
         per_type = [str(e.get("records", {}).get(t, "")) for t in task_types]
         shown = f"`{name}`" + (f" ({len(e['shards'])} shards)" if "shards" in e else "")
-        digest = e["sha256"] or e["content_sha256"]  # a sharded file: of the whole content
-        lines.append(f"| {shown} | {e['total_records']:,} | " + " | ".join(per_type) + f" | {_size(e['bytes'])} | `{digest[:16]}…` |")
+        digest = e["sha256"] or e["content_sha256"]  # a sharded file: of the whole content (None: --no-whole-digest)
+        shown_digest = f"`{digest[:16]}…`" if digest else "per shard"
+        lines.append(f"| {shown} | {e['total_records']:,} | " + " | ".join(per_type) + f" | {_size(e['bytes'])} | {shown_digest} |")
     versions = manifest.get("versions", {})
     lines += [
         "",

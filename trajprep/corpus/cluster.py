@@ -25,8 +25,12 @@ the other's output.
   before it is complete.
 - **The whole-file digest.** The manifest records the sha256 of a sharded file's whole content; no
   worker can compute it (SHA-256 is sequential), so the client reads the shards back in order as they
-  complete (a thread per file) and checks each against what its worker reported. Parquet cannot give
-  its JSON content back: parquet files are written one per variant, never in several shards.
+  complete (a thread per file) and checks each against what its worker reported. That pass is
+  serial: at ~1.7 s per GB of zstd content on one core (decompress + hash) it caps a cluster at about
+  the rate of one or two workers. ``--no-whole-digest`` (``ExportOptions.whole_digest=False``) skips
+  it: the client then only checks each shard's size as it sees it, and the manifest keeps each
+  shard's content sha256 (the whole: null) — the same as the local engine writes with that option.
+  Parquet cannot give its JSON content back, so parquet shards need ``--no-whole-digest``.
 - **The client writes** ``manifest.json`` and ``README.md`` after each file, as the local engine does.
 
 Outputs: a directory on a filesystem the client and the workers share (ledger, lock and fsync as in
@@ -104,7 +108,7 @@ OBJECT_STORES = frozenset({"s3", "s3a", "gs", "gcs", "az", "abfs", "abfss", "adl
 
 _PARQUET_SHARDS = (
     "{name} in {count} shards: the Dask engine cannot compute the whole file's content sha256 that the manifest records "
-    "(it reads the shards back, and parquet does not give back the JSON bytes); write JSON, one file per variant, or use --engine local"
+    "(it reads the shards back, and parquet does not give back the JSON bytes); add --no-whole-digest, write JSON, or use --engine local"
 )
 
 
@@ -251,6 +255,13 @@ class Destination:
 
     def url(self, name: str) -> str:
         return f"{self.root.rstrip('/')}/{name}" if self.remote else str(Path(self.root) / name)
+
+    def size(self, name: str) -> int:
+        """The size of the file ``name``, as this process sees it."""
+        if not self.remote:
+            return os.path.getsize(Path(self.root) / name)
+        fs, path = self.filesystem()
+        return int(fs.size(f"{path}/{name}"))
 
 
 class _ShardDir:
@@ -549,10 +560,19 @@ class _HashingReader:
         return data
 
 
-def read_back(dest: Destination, result: ShardResult, compress: str | None, whole: "hashlib._Hash") -> None:
+def read_back(dest: Destination, result: ShardResult, compress: str | None, whole: "hashlib._Hash | None") -> None:
     """Add a shard's content to ``whole`` (the file's running sha256), checking it is what its worker
     wrote: the size, and for a compressed file its sha256 as written and the size of its content (a
-    plain file's own sha256 would be a second pass over the same bytes)."""
+    plain file's own sha256 would be a second pass over the same bytes). ``whole`` None: only the
+    size of the file as the client sees it."""
+    if whole is None:
+        seen = dest.size(result.name)
+        if seen != result.bytes:
+            raise ClusterError(
+                f"{dest.url(result.name)}: {seen:,} bytes as the client sees it, not the {result.bytes:,} worker {result.worker} "
+                "wrote: is --out the same storage for the client and the workers?"
+            )
+        return
     size = 0
     with dest.open(result.name) as handle:
         raw = _HashingReader(handle, hashing=compress is not None)
@@ -581,7 +601,7 @@ class _File:
     sharded: bool
     started: float
     results: list[ShardResult | None] = field(default_factory=list)
-    whole: Any = field(default_factory=hashlib.sha256)
+    whole: Any = None               # the running sha256 of the whole content (None: --no-whole-digest)
     released: int = 0               # shards handed to the read-back thread, in order
     reads: list[Future] = field(default_factory=list)
     reader: ThreadPoolExecutor | None = None  # one thread per file: its shards are read in order
@@ -768,7 +788,7 @@ class DaskExporter(Exporter):
     ) -> None:
         remote = is_url(out)
         super().__init__(store, Path(out), options)
-        if options.format == "parquet" and (options.shards or 1) > 1:
+        if options.format == "parquet" and (options.shards or 1) > 1 and options.whole_digest:
             raise ClusterError(_PARQUET_SHARDS.format(name="parquet files", count=options.shards))
         self.retries = retries
         self._scheduler = scheduler
@@ -865,7 +885,7 @@ class DaskExporter(Exporter):
         captions = None if caption_texts is None else tuple(caption_texts)
         store = str(self.store.root.resolve())
         token = hashlib.sha256(json.dumps({
-            "store": store, "inputs": self._store_inputs(spec.parts), "parts": [asdict(p) for p in spec.parts], "train": spec.train,
+            "store": store, "inputs": self._store_inputs(spec.parts), "parts": [p.describe() for p in spec.parts], "train": spec.train,
             "window": asdict(o.window), "profile": o.profile, "tasks": o.tasks.describe(), "captions": captions,
         }, sort_keys=True, default=str).encode()).hexdigest()
         return PhaseJob(store, spec.fold, spec.phase, spec.train, tuple(spec.parts), o.window, o.profile, o.tasks, captions, token)
@@ -904,9 +924,10 @@ class DaskExporter(Exporter):
                 count = max(1, -(-int(plan.estimate or 0) // o.shard_bytes))
             shard_files = [shard_name(names[v], i, count) if sharded else names[v] for i in range(count)]
             segments = [shard_segments(plan.blocks, i, count) for i in range(count)]
-            if count > 1 and o.format == "parquet":
+            if count > 1 and o.format == "parquet" and o.whole_digest:
                 raise ClusterError(_PARQUET_SHARDS.format(name=names[v], count=count))
-            files.append(_File(v, names[v], keys[v], plan, shard_files, segments, sharded, t0, [None] * count))
+            whole = hashlib.sha256() if o.whole_digest else None
+            files.append(_File(v, names[v], keys[v], plan, shard_files, segments, sharded, t0, [None] * count, whole))
         for f in files:  # in the ledger before any worker writes (a foreign file of that name is refused here)
             if self._remote is not None:
                 self._remote.claim_all(f.files)
@@ -968,7 +989,7 @@ class DaskExporter(Exporter):
         for segs in f.segments:
             for kind, t0, t1 in segs:
                 counts[kind] += f.plan.per_target[f.plan.task_names.index(kind)] * (t1 - t0)
-        whole = f.whole.hexdigest() if len(shards) > 1 else shards[0].content_sha256
+        whole = shards[0].content_sha256 if len(shards) == 1 else None if f.whole is None else f.whole.hexdigest()
         self._forget_replaced(f.name, set(f.files))
         v = f.variant
         o = self.options
@@ -991,7 +1012,7 @@ class DaskExporter(Exporter):
             "sha256": None if f.sharded else shards[0].sha256,
             "content_bytes": sum(r.content_bytes for r in shards),
             "content_sha256": whole,
-            "parts": [asdict(p) for p in spec.parts],
+            "parts": [p.describe() for p in spec.parts],
             "key": f.key,
         }
         if f.sharded:

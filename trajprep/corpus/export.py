@@ -102,6 +102,10 @@ class ExportOptions:
     shards: int | None = None
     shard_bytes: int | None = None
     format: str = "json"           # or "parquet": typed columns (trajprep.corpus.parquet)
+    # The sha256 of a sharded file's whole content (= the single file's): one pass over every byte in
+    # order, which no worker can share — off, a cluster's shards are built fully in parallel and the
+    # manifest keeps each shard's content sha256 only (content_sha256 of the whole: null).
+    whole_digest: bool = True
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
@@ -259,7 +263,7 @@ class Exporter:
             {
                 "format": [CORPUS_FORMAT, CORPUS_FORMAT_VERSION],
                 "store": self._store_inputs(spec.parts),
-                "parts": [asdict(p) for p in spec.parts],
+                "parts": [p.describe() for p in spec.parts],
                 "train": spec.train,
                 "captions": None if caption_texts is None else list(caption_texts),
                 "window": asdict(self.options.window),
@@ -454,7 +458,8 @@ class Exporter:
         t0 = time.perf_counter()
         counts = {kind: 0 for kind in ctx.task_names}
         sharded = self.options.shards is not None or self.options.shard_bytes is not None
-        whole = hashlib.sha256()
+        # (a single file's content sha256 is its sink's own: no second pass over its bytes)
+        whole = hashlib.sha256() if sharded and self.options.whole_digest else None
         written = []
         files = [shard_name(name, i, len(shards)) if sharded else name for i in range(len(shards))]
         for file in files:  # a foreign file at any shard's name is refused before a shard is written
@@ -494,8 +499,8 @@ class Exporter:
             "bytes": sum(st.bytes for _, _, st in written),
             "sha256": None if sharded else written[0][2].sha256,
             "content_bytes": content_bytes,
-            "content_sha256": whole.hexdigest(),
-            "parts": [asdict(p) for p in spec.parts],
+            "content_sha256": whole.hexdigest() if whole is not None else None if sharded else written[0][2].content_sha256,
+            "parts": [p.describe() for p in spec.parts],
             "key": key,
         }
         if sharded:

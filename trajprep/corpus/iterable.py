@@ -11,6 +11,13 @@ Records come in file order within a shard, as dicts with the exported file's key
 (``json.loads`` of its lines), so a trainer sees what ``load_dataset("json", data_files=FILE)``
 would give it. The 200 augmentations of a train file are all generated, as the paper's recipe has
 them, unless ``augment="sample"`` asks for one drawn augmentation per target and epoch.
+
+**Arrow** (``arrow=True`` / ``tables=True``): the same records as typed Arrow tables, one per chunk
+(:meth:`~trajprep.corpus.stream.CorpusStream.tables`). A DataLoader's main process must rebuild every
+Python object its workers send: dicts of nested float lists cross at ~10–20 k records/s however
+many workers there are (``benchmarks/stream.py``), tables cross as buffers. The Hugging Face dataset
+is then Arrow-backed: ``.with_format("arrow")``, ``.iter(batch_size=...)``, ``.batch(...)`` and
+``.map(..., batched=True)`` on it work on tables; iterating it plainly still gives the dicts.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from trajprep.tasks import TASKS, TaskRegistry
 
 if TYPE_CHECKING:
     import datasets
+    import pyarrow as pa
 
 DEFAULT_SHARDS = 16
 # Chunks of 4 MiB, not the export's 16: a DataLoader worker then peaks at ~480 MB instead of ~530 MB
@@ -33,17 +41,33 @@ DEFAULT_SHARDS = 16
 WORKER_CHUNK_BYTES = 4 << 20
 
 
+def _worker_stream(
+    store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry, augment: str, seed: int, epoch: int,
+) -> CorpusStream:
+    return CorpusStream(
+        TrackStore.open(Path(store)), split, fold, phase, Variant.parse(variant), profile=profile, tasks=tasks, augment=augment, seed=seed, epoch=epoch,
+        chunk_bytes=WORKER_CHUNK_BYTES,
+    )
+
+
 def _shard_records(
     shards: list[tuple[int, int]], store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry,
     augment: str = "all", seed: int = 0, epoch: int = 0,
 ) -> Iterator[dict]:
     # ``datasets`` hands each worker a sub-list of ``shards``; the phase is loaded once per worker.
-    stream = CorpusStream(
-        TrackStore.open(Path(store)), split, fold, phase, Variant.parse(variant), profile=profile, tasks=tasks, augment=augment, seed=seed, epoch=epoch,
-        chunk_bytes=WORKER_CHUNK_BYTES,
-    )
+    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch)
     for shard in shards:
         yield from stream.records(tuple(shard))  # type: ignore[arg-type]
+
+
+def _shard_tables(
+    shards: list[tuple[int, int]], store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry,
+    augment: str = "all", seed: int = 0, epoch: int = 0,
+) -> Iterator[tuple[str, "pa.Table"]]:
+    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch)
+    for shard in shards:
+        for k, table in enumerate(stream.tables(tuple(shard))):  # type: ignore[arg-type]
+            yield f"{shard[0]}-{k}", table
 
 
 def hf_iterable_dataset(
@@ -59,12 +83,14 @@ def hf_iterable_dataset(
     augment: str = "all",
     seed: int = 0,
     epoch: int = 0,
+    arrow: bool = False,
 ) -> "datasets.IterableDataset":
     """The records of ``<fold>-<phase>-8-12-<variant>.json`` as a ``datasets.IterableDataset``.
 
     ``augment="sample"``: one drawn augmentation per train forecast target (see
     :mod:`trajprep.corpus.stream`); ``datasets``' own ``set_epoch`` reseeds only its shuffle, so make
-    one dataset per epoch with ``epoch=e``.
+    one dataset per epoch with ``epoch=e``. ``arrow=True``: Arrow-backed, with the parquet export's
+    features (see the module docstring) — for table formats and batches across a DataLoader.
 
     >>> ds = hf_iterable_dataset("out/store", "leave-one-out", "eth", "test", "meter")   # doctest: +SKIP
     >>> ds.n_shards, next(iter(ds))["type"]                                                 # doctest: +SKIP
@@ -77,7 +103,16 @@ def hf_iterable_dataset(
         "store": str(store), "split": split, "fold": fold, "phase": phase, "variant": variant, "profile": profile, "tasks": tasks,
         "augment": augment, "seed": seed, "epoch": epoch,
     }
-    return datasets.IterableDataset.from_generator(_shard_records, gen_kwargs=kwargs)
+    if not arrow:
+        return datasets.IterableDataset.from_generator(_shard_records, gen_kwargs=kwargs)
+    # datasets has no public constructor over a generator of tables; ArrowExamplesIterable (what its
+    # own streaming loaders build) has kept this signature since 2.x.
+    from datasets.iterable_dataset import ArrowExamplesIterable
+
+    from trajprep.corpus.parquet import record_schema
+
+    features = datasets.Features.from_arrow_schema(record_schema(Variant.parse(variant).units))
+    return datasets.IterableDataset(ArrowExamplesIterable(_shard_tables, kwargs), info=datasets.DatasetInfo(features=features))
 
 
 def _torch_base() -> type:
@@ -93,6 +128,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
     a rank, to DataLoader worker ``(s // world_size) % num_workers``. Every record is seen once per
     pass over all ranks and workers. Start the workers with ``multiprocessing_context="spawn"`` (or
     ``"forkserver"``): a worker forked from a process that has used polars' thread pool can hang.
+    ``tables=True``: each item is a ``pyarrow.Table`` of one chunk's records (use ``batch_size=None``).
     """
 
     def __init__(
@@ -110,6 +146,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         tasks: TaskRegistry = TASKS,
         augment: str = "all",
         seed: int = 0,
+        tables: bool = False,
     ) -> None:
         super().__init__()
         if not 0 <= rank < world_size:
@@ -117,6 +154,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         self.args = (str(store), split, fold, phase, variant, profile, tasks)
         self.n_shards, self.rank, self.world_size = n_shards, rank, world_size
         self.augment, self.seed, self.epoch = augment, seed, 0
+        self.tables = tables
 
     def set_epoch(self, epoch: int) -> None:
         """Call before each epoch (as with ``DistributedSampler``): ``augment="sample"`` draws anew."""
@@ -126,9 +164,14 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         mine = [s for s in range(self.n_shards) if s % self.world_size == self.rank]
         return [(s, self.n_shards) for j, s in enumerate(mine) if j % num_workers == worker]
 
-    def __iter__(self) -> Iterator[dict]:
+    def __iter__(self) -> "Iterator[dict | pa.Table]":
         import torch.utils.data
 
         info = torch.utils.data.get_worker_info()
         worker, count = (0, 1) if info is None else (info.id, info.num_workers)
-        yield from _shard_records(self.shards(worker, count), *self.args, self.augment, self.seed, self.epoch)
+        shards = self.shards(worker, count)
+        if self.tables:
+            for _, table in _shard_tables(shards, *self.args, self.augment, self.seed, self.epoch):
+                yield table
+        else:
+            yield from _shard_records(shards, *self.args, self.augment, self.seed, self.epoch)

@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,6 +39,9 @@ from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
 from trajprep.tasks import TASKS, TaskRegistry
 from trajprep.windows import WindowOptions
+
+if TYPE_CHECKING:
+    import pyarrow as pa
 
 AUGMENT_MODES: tuple[str, ...] = ("all", "sample")
 
@@ -144,3 +148,13 @@ class CorpusStream:
         """The shard's records as dicts (``json.loads`` of each line)."""
         for line in self.lines(shard):
             yield json.loads(line)
+
+    def tables(self, shard: tuple[int, int] = (0, 1), threads: bool = False) -> Iterator["pa.Table"]:
+        """The shard's records as Arrow tables, one per chunk, typed as ``export --format parquet``
+        writes them (:func:`trajprep.corpus.parquet.record_schema`): the values of :meth:`records`,
+        in columns a process can hand to another without rebuilding Python objects."""
+        from trajprep.corpus.parquet import json_lines_table, record_schema
+
+        schema = record_schema(self.variant.units)
+        for block in self.chunks(shard):
+            yield json_lines_table(block, schema, threads=threads)
