@@ -29,7 +29,6 @@ import shutil
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 import warnings
 from pathlib import Path
@@ -39,30 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # labels.py shadow the labels package.
 sys.path[:] = [str(ROOT), *(p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent)]
 
-
-def rss_mb(pid: int) -> float:
-    try:
-        with open(f"/proc/{pid}/status") as handle:
-            for line in handle:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return 0.0
-
-
-class Sampler(threading.Thread):
-    """Peak RSS of each of ``pids()`` (a callable: the set may change), every ``period`` seconds."""
-
-    def __init__(self, pids, period: float = 0.05) -> None:
-        super().__init__(daemon=True)
-        self.pids, self.period, self.peak, self.stop = pids, period, {}, threading.Event()
-
-    def run(self) -> None:
-        while not self.stop.is_set():
-            for pid in self.pids():
-                self.peak[pid] = max(self.peak.get(pid, 0.0), rss_mb(pid))
-            time.sleep(self.period)
+from benchmarks.memory import PeakRss  # noqa: E402
 
 
 def tree(pid: int) -> list[int]:
@@ -87,8 +63,8 @@ def export_run(store: Path, out: Path, args: argparse.Namespace, extra: list[str
     ]
     t0 = time.perf_counter()
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    client = Sampler(lambda: tree(process.pid))
-    workers = Sampler(worker_pids)
+    client = PeakRss(lambda: tree(process.pid))
+    workers = PeakRss(worker_pids)
     client.start()
     workers.start()
     stdout, stderr = process.communicate()

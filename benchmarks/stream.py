@@ -34,40 +34,19 @@ import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-
-def rss_mb(pid: int) -> float:
-    try:
-        with open(f"/proc/{pid}/status") as handle:
-            for line in handle:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return 0.0
+from benchmarks.memory import PeakRss  # noqa: E402
 
 
-class ChildSampler(threading.Thread):
-    """Peak RSS of each child process of this one, sampled every ``period`` seconds."""
+def child_pids() -> list[int]:
+    import psutil
 
-    def __init__(self, period: float = 0.05) -> None:
-        super().__init__(daemon=True)
-        self.period, self.peak, self.stop = period, {}, threading.Event()
-
-    def run(self) -> None:
-        import psutil
-
-        me = psutil.Process()
-        while not self.stop.is_set():
-            for child in me.children(recursive=True):
-                self.peak[child.pid] = max(self.peak.get(child.pid, 0.0), rss_mb(child.pid))
-            time.sleep(self.period)
+    return [child.pid for child in psutil.Process().children(recursive=True)]
 
 
 def as_list(batch: list) -> list:
@@ -95,7 +74,7 @@ def collate(rows: list[dict]) -> dict:
 
 
 def timed(loader, records: int, count) -> dict:
-    sampler = ChildSampler()
+    sampler = PeakRss(child_pids)
     sampler.start()
     t0 = time.perf_counter()
     first_at, seen = None, 0
