@@ -14,8 +14,9 @@ them, unless ``augment="sample"`` asks for one drawn augmentation per target and
 
 **Arrow** (``arrow=True`` / ``tables=True``): the same records as typed Arrow tables, one per chunk
 (:meth:`~trajprep.corpus.stream.CorpusStream.tables`). A DataLoader's main process must rebuild every
-Python object its workers send: dicts of nested float lists cross at ~10–20 k records/s however
-many workers there are (``benchmarks/stream.py``), tables cross as buffers. The Hugging Face dataset
+Python object its workers send: dicts of nested float lists cross at ~20 k records/s at best (in
+lists of 64; ~3 k/s one at a time) however many workers there are, tables at ~100 k/s with two
+workers on two cores (``benchmarks/stream.py``): they cross as buffers. The Hugging Face dataset
 is then Arrow-backed: ``.with_format("arrow")``, ``.iter(batch_size=...)``, ``.batch(...)`` and
 ``.map(..., batched=True)`` on it work on tables; iterating it plainly still gives the dicts.
 """
@@ -105,8 +106,8 @@ def hf_iterable_dataset(
     }
     if not arrow:
         return datasets.IterableDataset.from_generator(_shard_records, gen_kwargs=kwargs)
-    # datasets has no public constructor over a generator of tables; ArrowExamplesIterable (what its
-    # own streaming loaders build) has kept this signature since 2.x.
+    # datasets has no public constructor over a generator of tables; ArrowExamplesIterable is what its
+    # own streaming loaders build (tests/test_iterable.py runs this on datasets 4.0 and 5.2).
     from datasets.iterable_dataset import ArrowExamplesIterable
 
     from trajprep.corpus.parquet import record_schema
