@@ -202,14 +202,18 @@ def _map_per_file(
 GCS_RATIOS = (0.6, 0.2, 0.2)
 
 
+def _check_ratios(ratios: tuple[float, float, float]) -> None:
+    if abs(sum(ratios) - 1.0) > 1e-9 or min(ratios) < 0:
+        raise SplitError(f"GCS split ratios must be non-negative and sum to 1 (got {ratios})")
+
+
 def gcs_time_boundaries(first_frame: int, last_frame: int, ratios: tuple[float, float, float] = GCS_RATIOS) -> list[int]:
     """Frame boundaries [b0, b1, b2, b3] so that phase i covers ``b_i <= frame < b_(i+1)``.
 
     Cut by time (not by pedestrian) so that no moment of the crowd is in two phases; a track that
     crosses a boundary is cut there. Boundaries are rounded down to the 10-frame sampling grid.
     """
-    if abs(sum(ratios) - 1.0) > 1e-9 or min(ratios) < 0:
-        raise SplitError(f"GCS split ratios must be non-negative and sum to 1 (got {ratios})")
+    _check_ratios(ratios)
     span = last_frame + 1 - first_frame
     b1 = first_frame + int(span * ratios[0]) // 10 * 10
     b2 = first_frame + int(span * (ratios[0] + ratios[1])) // 10 * 10
@@ -217,11 +221,9 @@ def gcs_time_boundaries(first_frame: int, last_frame: int, ratios: tuple[float, 
 
 
 def gcs_parts(store: TrackStore, fold: str, phase: str, ratios: tuple[float, float, float] = GCS_RATIOS) -> list[SplitPart]:
-    _check_phase("gcs-time", fold, phase)
-    phases = ("train", "val", "test")
+    i = _check_phase("gcs-time", fold, phase)
     frames = store.scan("gcs").select(pl.col("frame").min().alias("lo"), pl.col("frame").max().alias("hi")).collect()
     bounds = gcs_time_boundaries(int(frames["lo"][0]), int(frames["hi"][0]), ratios)
-    i = phases.index(phase)
     scenes = store.scenes_table().filter(pl.col("dataset") == "gcs")
     return [SplitPart("gcs", s, sub, bounds[i], bounds[i + 1]) for s, sub in zip(scenes["scene"], scenes["subset"])]
 
@@ -243,8 +245,7 @@ def gcs_file_boundaries(agent_ids: np.ndarray, ratios: tuple[float, float, float
     >>> gcs_file_boundaries(np.arange(1, 11))
     [1, 7, 9, 11]
     """
-    if abs(sum(ratios) - 1.0) > 1e-9 or min(ratios) < 0:
-        raise SplitError(f"GCS split ratios must be non-negative and sum to 1 (got {ratios})")
+    _check_ratios(ratios)
     ids = np.unique(agent_ids)
     if len(ids) == 0:
         raise SplitError("gcs-files: the store holds no GCS pedestrian")
