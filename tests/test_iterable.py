@@ -106,7 +106,7 @@ def test_ranks_and_workers_see_every_record_once(eth_ucy_store: Path, golden: li
 @pytest.mark.parametrize("variant", ["meter-multimodal", "pixel"])
 def test_arrow_tables_hold_the_files_records(eth_ucy_store: Path, shared_root: Path, variant: str) -> None:
     """The Arrow path (tables cross a DataLoader as buffers): the Arrow-backed HF dataset iterated
-    plainly, as tables, and tokenized; and TorchRecordDataset(tables=True) through 2 spawned workers —
+    plainly, as tables, by rank, shuffled and tokenized; and TorchRecordDataset(tables=True) through 2 spawned workers —
     all hold the golden file's records, typed as the parquet export types them."""
     import pyarrow as pa
 
@@ -119,6 +119,10 @@ def test_arrow_tables_hold_the_files_records(eth_ucy_store: Path, shared_root: P
     assert ds.n_shards == 4 and list(ds) == golden
     tables = list(ds.with_format("arrow").iter(batch_size=100))
     assert all(t.num_rows <= 100 for t in tables) and pa.concat_tables(tables).to_pylist() == golden
+    by_rank = [[key(r) for r in split_dataset_by_node(ds, rank=r, world_size=2)] for r in range(2)]
+    assert not set(by_rank[0]) & set(by_rank[1]) and sorted(by_rank[0] + by_rank[1]) == sorted(key(r) for r in golden)
+    shuffled = ds.shuffle(seed=3, buffer_size=64)
+    assert [key(r) for r in shuffled] != [key(r) for r in golden] and sorted(key(r) for r in shuffled) == sorted(key(r) for r in golden)
 
     tokenizer = ByT5Tokenizer()
 
