@@ -91,6 +91,12 @@ def test_without_the_whole_digest_both_engines_write_the_same_shards(cli, cluste
         assert entry["content_sha256"] is None and len(entry["shards"]) == 3
         assert all(len(shard["content_sha256"]) == 64 for shard in entry["shards"])
     assert "per shard" in local["README.md"].decode()
+    one = ["--shards", "1", "--no-whole-digest", *extra]  # one shard: its content digest is the file's, on both engines
+    export(cli, eth_ucy_store, tmp_path / "local-1", *one)
+    export(cli, eth_ucy_store, tmp_path / "dask-1", *one, *on_dask(address))
+    assert files_of(tmp_path / "local-1") == files_of(tmp_path / "dask-1")
+    single = json.loads((tmp_path / "local-1" / "manifest.json").read_text())["files"].values()
+    assert all(e["content_sha256"] == e["shards"][0]["content_sha256"] for e in single)
     if extra[0] == "--format":  # with the whole digest, parquet shards stay refused on the cluster
         refused = export(cli, eth_ucy_store, tmp_path / "parquet", "--shards", "3", *extra, *on_dask(address), check=False)
         assert refused.returncode != 0 and "--no-whole-digest" in refused.stderr

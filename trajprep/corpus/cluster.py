@@ -80,6 +80,7 @@ from trajprep.corpus.export import (
     estimate_bytes,
     free_bytes,
     versions,
+    whole_content_sha256,
 )
 from trajprep.corpus.inputs import load_phase
 from trajprep.corpus.shards import shard_name, shard_segments
@@ -926,7 +927,7 @@ class DaskExporter(Exporter):
             segments = [shard_segments(plan.blocks, i, count) for i in range(count)]
             if count > 1 and o.format == "parquet" and o.whole_digest:
                 raise ClusterError(_PARQUET_SHARDS.format(name=names[v], count=count))
-            whole = hashlib.sha256() if o.whole_digest else None
+            whole = hashlib.sha256() if count > 1 and o.whole_digest else None
             files.append(_File(v, names[v], keys[v], plan, shard_files, segments, sharded, t0, [None] * count, whole))
         for f in files:  # in the ledger before any worker writes (a foreign file of that name is refused here)
             if self._remote is not None:
@@ -989,7 +990,7 @@ class DaskExporter(Exporter):
         for segs in f.segments:
             for kind, t0, t1 in segs:
                 counts[kind] += f.plan.per_target[f.plan.task_names.index(kind)] * (t1 - t0)
-        whole = shards[0].content_sha256 if len(shards) == 1 else None if f.whole is None else f.whole.hexdigest()
+        whole = whole_content_sha256([r.content_sha256 for r in shards], f.whole)
         self._forget_replaced(f.name, set(f.files))
         v = f.variant
         o = self.options

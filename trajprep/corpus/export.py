@@ -104,7 +104,7 @@ class ExportOptions:
     format: str = "json"           # or "parquet": typed columns (trajprep.corpus.parquet)
     # The sha256 of a sharded file's whole content (= the single file's): one pass over every byte in
     # order, which no worker can share — off, a cluster's shards are built fully in parallel and the
-    # manifest keeps each shard's content sha256 only (content_sha256 of the whole: null).
+    # manifest keeps each shard's content sha256 only (content_sha256 of a file in 2+ shards: null).
     whole_digest: bool = True
 
     def __post_init__(self) -> None:
@@ -117,6 +117,19 @@ class ExportOptions:
         if (self.shards is not None and self.shards < 1) or (self.shard_bytes is not None and self.shard_bytes < 1):
             raise ExportError("shards and shard size must be positive")
     space_check: bool = True       # refuse before writing when the filesystem lacks the room
+
+
+def whole_content_sha256(piece_digests: Sequence[str], running: "hashlib._Hash | None") -> str | None:
+    """The manifest's ``content_sha256`` of a file written in these pieces (one file, or its shards):
+    a single piece's own content digest (no second pass over its bytes), else the running hash of
+    the whole content — None where ``--no-whole-digest`` kept none. One rule for both engines.
+
+    >>> whole_content_sha256(["ab"], None), whole_content_sha256(["ab", "cd"], None)
+    ('ab', None)
+    """
+    if len(piece_digests) == 1:
+        return piece_digests[0]
+    return None if running is None else running.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -458,8 +471,7 @@ class Exporter:
         t0 = time.perf_counter()
         counts = {kind: 0 for kind in ctx.task_names}
         sharded = self.options.shards is not None or self.options.shard_bytes is not None
-        # (a single file's content sha256 is its sink's own: no second pass over its bytes)
-        whole = hashlib.sha256() if sharded and self.options.whole_digest else None
+        whole = hashlib.sha256() if len(shards) > 1 and self.options.whole_digest else None
         written = []
         files = [shard_name(name, i, len(shards)) if sharded else name for i in range(len(shards))]
         for file in files:  # a foreign file at any shard's name is refused before a shard is written
@@ -499,7 +511,7 @@ class Exporter:
             "bytes": sum(st.bytes for _, _, st in written),
             "sha256": None if sharded else written[0][2].sha256,
             "content_bytes": content_bytes,
-            "content_sha256": whole.hexdigest() if whole is not None else None if sharded else written[0][2].content_sha256,
+            "content_sha256": whole_content_sha256([st.content_sha256 for _, _, st in written], whole),
             "parts": [p.describe() for p in spec.parts],
             "key": key,
         }
