@@ -3,14 +3,23 @@
 (a) fold univ, phase test, meter-multimodal   (paper's code: 42.8 s, 0.97 GB)
 (b) fold eth, phase train, meter-multimodal   6,110,845 records, ~10.8 GB (paper's code: ~27 min, ~30 GiB)
 (bz)   case (b) with ``--compress zstd`` (the frames are compressed in the worker processes)
+(bzd)  case (bz) with ``--content-digest`` (also the sha256 of the uncompressed content: one more
+       pass over every byte, in the parent)
 (full) every fold, phase and variant of leave-one-out, ``--compress zstd`` (198.7 M records, ~305 GB
        of JSON before compression): ``--cases full``
 
-Each run is the real command line in a subprocess. Memory is sampled every 20 ms over the whole
-process tree (the command and its workers) from ``/proc``: the peak of the summed RSS (shared pages
-counted once per process, so an over-estimate) and of the summed PSS (shared pages split between the
-processes that map them: the tree's real footprint); ``ru_maxrss`` is the largest single process.
-The output directory is deleted after each run (case (b) writes ~11 GB).
+Each run is the real command line in a subprocess. **Timed runs are never sampled**: memory comes
+from one more run of the case, sampled every 20 ms over the whole process tree (the command and its
+workers) from ``/proc``: the peak of the summed RSS (shared pages counted once per process, so an
+over-estimate) and of the summed PSS (shared pages split between the processes that map them: the
+tree's real footprint); ``ru_maxrss`` is the largest single process. On this 2-core machine the
+sampler itself (reading ``smaps_rollup`` walks every page table of every process, under their
+memory-map locks) took a large share of a core: sampled, eth train in zstd measured 31.3 s and 1.49
+cores busy; unsampled, 21.4 s and 1.90. ``--no-memory`` skips the memory runs; case ``full`` has
+one only with ``--memory``. Before every run the benchmark waits for the disk to settle (``sync``,
+then until ``/proc/meminfo`` has under 64 MB dirty or under writeback), so that one case's
+writeback (case b's 10.8 GB, the floor's) is not billed to the next. The output directory is
+deleted after each run (case (b) writes ~11 GB).
 
     python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--repeat N] [--keep] [--floor]
 
@@ -18,7 +27,7 @@ The output directory is deleted after each run (case (b) writes ~11 GB).
 same filesystem by a plain loop of 16 MiB ``write`` calls and one ``fdatasync``, timed the same way —
 and the export's ratio to it (exports are durable: every file fsynced before its rename).
 
-``--goals``: cases b, the floor and bz in one run (issue #23), each goal printed as met or NOT met:
+``--goals``: cases b, the floor, bz and bzd in one run (issue #23), each goal printed as met or NOT met:
 plain eth train within 1.15x of the floor, zstd wall at most the plain wall with at least 1.8 cores
 busy (CPU seconds of the process tree / wall), and with ``--cases ...,full`` the whole corpus in zstd
 within 600 s. Every figure is printed beside ``/proc/loadavg`` before and after its run: on a machine
@@ -50,9 +59,26 @@ CASES = {
     "b": {"folds": "eth", "phases": "train", "variants": "meter-multimodal", "paper": "~27 min, ~30 GiB", "repeat": 1},
     # issue #13 (a): the whole leave-one-out corpus, every fold, phase and variant, zstd (~305 GB as JSON)
     "bz": {"folds": "eth", "phases": "train", "variants": "meter-multimodal", "extra": ["--compress", "zstd"], "paper": "~27 min, ~30 GiB", "repeat": 1},
+    "bzd": {"folds": "eth", "phases": "train", "variants": "meter-multimodal", "extra": ["--compress", "zstd", "--content-digest"], "paper": "~27 min, ~30 GiB", "repeat": 1},
     "full": {"args": ["--compress", "zstd"], "paper": "not measured", "repeat": 1},
 }
+SETTLED_BYTES = 64 << 20
 GOALS = {"floor_ratio": 1.15, "zstd_over_plain": 1.0, "zstd_cores": 1.8, "full_s": 600.0}
+
+
+def settle(limit_s: float = 120.0) -> float:
+    """``sync``, then wait until the kernel holds under :data:`SETTLED_BYTES` dirty or under writeback
+    (at most ``limit_s``); returns the seconds waited."""
+    t0 = time.perf_counter()
+    os.sync()
+    while time.perf_counter() - t0 < limit_s:
+        with open("/proc/meminfo") as fh:
+            kb = {line.split(":")[0]: int(line.split()[1]) for line in fh if line.startswith(("Dirty:", "Writeback:"))}
+        if sum(kb.values()) * 1024 < SETTLED_BYTES:
+            break
+        time.sleep(0.5)
+    time.sleep(1.0)
+    return time.perf_counter() - t0
 
 
 def loadavg() -> str:
@@ -150,6 +176,7 @@ def run_case(name: str, store: Path, jobs: int, keep: bool, sample: bool = True)
     cmd += case.get("args") or ["--folds", case["folds"], "--phases", case["phases"], "--variants", case["variants"]]
     cmd += case.get("extra", [])
     try:
+        settled = settle()
         load_before = loadavg()
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
@@ -182,6 +209,8 @@ def run_case(name: str, store: Path, jobs: int, keep: bool, sample: bool = True)
             "loadavg_before": load_before,
             "loadavg_after": loadavg(),
             "cores_busy": round((usage.ru_utime + usage.ru_stime - before.ru_utime - before.ru_stime) / wall, 2),
+            "sampled": sample,
+            "settle_s": round(settled, 1),
             "out": str(out) if keep else None,
         }
     finally:
@@ -213,6 +242,10 @@ def report_goals(results: dict[str, dict]) -> None:
         print(f"goal: {what} = {value:.2f} ({'>=' if higher_is_better else '<='} {goal}): {'met' if met else 'NOT met'}")
 
     b, floor, bz = results.get("b"), results.get("floor"), results.get("bz")
+    if bz and results.get("bzd"):
+        bzd = results["bzd"]
+        print(f"(not a goal) zstd with --content-digest: {bzd['wall_s']:.2f} s wall, {bzd['cpu_s']:.1f} CPU s "
+              f"({bzd['cpu_s'] - bz['cpu_s']:+.1f} CPU s, {bzd['wall_s'] / bz['wall_s']:.2f}x the wall without it)")
     if b and floor:
         line("plain eth train / write+fdatasync floor", b["wall_s"] / floor["wall_s"], GOALS["floor_ratio"])
     if b and bz:
@@ -245,12 +278,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--keep", action="store_true", help="keep the output directory (of the last run)")
     parser.add_argument("--repeat", type=int, default=0, help="runs per case, the median reported (default: a 7, b 1)")
     parser.add_argument("--floor", action="store_true", help="also time a plain write+fdatasync of case b's bytes on the same disk")
-    parser.add_argument("--goals", action="store_true", help="cases b, floor and bz in one run, with issue #23's goals (add ,full to --cases for the 600 s goal)")
+    parser.add_argument("--goals", action="store_true", help="cases b, floor, bz and bzd in one run, with issue #23's goals (add ,full to --cases for the 600 s goal)")
+    memory = parser.add_mutually_exclusive_group()
+    memory.add_argument("--memory", action="store_true", help="a sampled memory run for every case, case full too")
+    memory.add_argument("--no-memory", action="store_true", help="no memory runs: timings only")
     args = parser.parse_args(argv)
     if args.goals:
         args.floor = True
         extra = [c for c in args.cases.split(",") if c.strip() == "full"]
-        args.cases = ",".join(["b", "bz", *extra])
+        args.cases = ",".join(["b", "bz", "bzd", *extra])
     results: dict[str, dict] = {}
     compile_sources()
     tmp = None
@@ -263,36 +299,38 @@ def main(argv: list[str] | None = None) -> None:
         for name in args.cases.split(","):
             name = name.strip()
             repeat = args.repeat or CASES[name]["repeat"]
-            if repeat == 1:
-                runs = [run_case(name, store, args.jobs, args.keep)]
-                memory = runs
-            else:
-                # timing runs unsampled, then one more run for the memory figures
-                runs = [run_case(name, store, args.jobs, False, sample=False) for _ in range(repeat)]
-                memory = [run_case(name, store, args.jobs, args.keep)]
+            # timing runs unsampled, then (unless told otherwise) one more run for the memory figures
+            sampled = not args.no_memory and (name != "full" or args.memory)
+            runs = [run_case(name, store, args.jobs, args.keep and not sampled and i == repeat - 1, sample=False) for i in range(repeat)]
+            memory = [run_case(name, store, args.jobs, args.keep)] if sampled else []
             walls = sorted(r["wall_s"] for r in runs)
-            r = dict(memory[-1])
+            r = dict(runs[len(runs) // 2])
+            cpu = statistics.median(x["cpu_s"] for x in runs)
             r.update(
                 repeat=repeat,
                 wall_s=statistics.median(walls),
                 wall_min_s=walls[0],
                 wall_max_s=walls[-1],
-                peak_rss_sum_mb=max(x["peak_rss_sum_mb"] for x in memory),
-                peak_pss_sum_mb=max(x["peak_pss_sum_mb"] for x in memory),
+                peak_rss_sum_mb=max(x["peak_rss_sum_mb"] for x in memory) if memory else None,
+                peak_pss_sum_mb=max(x["peak_pss_sum_mb"] for x in memory) if memory else None,
                 max_process_rss_mb=max(x["max_process_rss_mb"] for x in runs + memory),
-                cpu_s=statistics.median(x["cpu_s"] for x in runs),
+                cpu_s=cpu,
+                cores_busy=round(cpu / statistics.median(walls), 2),
+                memory_wall_s=memory[0]["wall_s"] if memory else None,
             )
             spread = f" (median of {repeat}: min {walls[0]:.2f}, max {walls[-1]:.2f})" if repeat > 1 else ""
+            mem = (f"peak RSS (tree sum) {r['peak_rss_sum_mb']:.0f} MB, peak PSS (tree sum) {r['peak_pss_sum_mb']:.0f} MB "
+                   f"(a separate sampled run: {r['memory_wall_s']:.2f} s), " if memory else "memory not sampled, ")
             print(
                 f"({r['case']}) {r['records']:,} records, {r['bytes'] / 1e9:.2f} GB: wall {r['wall_s']:.2f} s{spread}, "
-                f"cpu {r['cpu_s']:.1f} s ({r['cores_busy']:.2f} cores busy), peak RSS (tree sum) {r['peak_rss_sum_mb']:.0f} MB, "
-                f"peak PSS (tree sum) {r['peak_pss_sum_mb']:.0f} MB, largest process {r['max_process_rss_mb']:.0f} MB "
+                f"cpu {r['cpu_s']:.1f} s ({r['cores_busy']:.2f} cores busy), {mem}largest process {r['max_process_rss_mb']:.0f} MB "
                 f"[paper: {r['paper']}; loadavg {r['loadavg_before']} before, {r['loadavg_after']} after]",
                 flush=True,
             )
             print(json.dumps(r), flush=True)
             results[name] = r
             if args.floor and name == "b":
+                settle()
                 load_before = loadavg()
                 floor = write_floor(r["bytes"], Path(tempfile.gettempdir()))
                 results["floor"] = {"wall_s": floor}

@@ -4,6 +4,7 @@ resume across engines, an s3:// output (moto's server on 127.0.0.1), one-line er
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import socket
@@ -61,19 +62,25 @@ def files_of(out: Path) -> dict[str, bytes]:
 @pytest.mark.parametrize("compress", [None, "zstd", "gzip"])
 def test_dask_engine_writes_the_local_engines_bytes(cli, cluster, eth_ucy_store: Path, shared_root: Path, tmp_path: Path, compress: str | None) -> None:
     address, _ = cluster
-    extra = ["--shards", "3", *(["--compress", compress] if compress else [])]
+    # zstd also with the content digest (the client's read-back of the shards); gzip without (sizes only)
+    extra = ["--shards", "3", *(["--compress", compress] if compress else []), *(["--content-digest"] if compress == "zstd" else [])]
     export(cli, eth_ucy_store, tmp_path / "local", *extra)
     export(cli, eth_ucy_store, tmp_path / "dask", *extra, *on_dask(address))
     local, dask = files_of(tmp_path / "local"), files_of(tmp_path / "dask")
     assert sorted(dask) == sorted(local) and len(dask) == 2 * 3 + 3  # shards, manifest, card, ledger
     for name in local:
         assert dask[name] == local[name], name  # shard bytes, manifest.json (entries, digests), README.md, ledger
+    golden = (shared_root / "golden/eth-test" / GOLDEN.format("pixel")).read_bytes()
+    entry = json.loads(local["manifest.json"])["files"][f"eth-test-8-12-pixel.json{ {None: '', 'zstd': '.zst', 'gzip': '.gz'}[compress] }"]
     if compress is None:
-        golden = (shared_root / "golden/eth-test" / GOLDEN.format("pixel")).read_bytes()
         assert b"".join(dask[f"eth-test-8-12-pixel-{i:05d}-of-00003.json"] for i in range(3)) == golden
+    if compress == "gzip":  # compressed without --content-digest: no content sha256, the shards' own sha256 only
+        assert entry["content_sha256"] is None and all(s["content_sha256"] is None and len(s["sha256"]) == 64 for s in entry["shards"])
+    else:
+        assert entry["content_sha256"] == hashlib.sha256(golden).hexdigest()
 
 
-@pytest.mark.parametrize("extra", [["--compress", "zstd"], ["--format", "parquet"]], ids=["zstd", "parquet"])
+@pytest.mark.parametrize("extra", [["--compress", "zstd", "--content-digest"], ["--format", "parquet"]], ids=["zstd", "parquet"])
 def test_without_the_whole_digest_both_engines_write_the_same_shards(cli, cluster, eth_ucy_store: Path, tmp_path: Path, extra: list[str]) -> None:
     """--no-whole-digest (no serial pass over the content on the client): the engines still agree byte
     for byte, each shard keeps its content sha256, the whole file's is null — and parquet, whose JSON

@@ -267,11 +267,24 @@ class _StopAfter:
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
-def test_interrupted_export_leaves_no_partial_file_and_resumes(train_mini_store: Path, tmp_path: Path, jobs: int) -> None:
+def test_interrupted_export_leaves_no_partial_file_and_resumes(train_mini_store: Path, tmp_path: Path, jobs: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Interrupted inside its second file: no partial file, no temporary, the first file in the
+    manifest, no shared-memory slot left behind (those this export made: other tests may run beside
+    it); the rerun keeps the first file and writes the paper's second."""
+    from multiprocessing import shared_memory
+
+    created: list[str] = []
+
+    class Recorded(shared_memory.SharedMemory):
+        def __init__(self, name: str | None = None, create: bool = False, size: int = 0) -> None:
+            super().__init__(name=name, create=create, size=size)
+            if create:
+                created.append(self.name)
+
+    monkeypatch.setattr(shared_memory, "SharedMemory", Recorded)
     store = TrackStore.open(train_mini_store)
     spec = PhaseSpec("hotel", "train", (SplitPart("eth-ucy", "biwi_hotel", "train"),))
     options = ExportOptions(variants=(Variant.parse("meter"), Variant.parse("meter-multimodal")), jobs=jobs)
-    shm_before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
     with pytest.raises(_Interrupt):
         Exporter(store, tmp_path, options).export([spec], _StopAfter(2))  # inside the second file
     names = sorted(p.name for p in tmp_path.iterdir())
@@ -279,8 +292,9 @@ def test_interrupted_export_leaves_no_partial_file_and_resumes(train_mini_store:
     assert not [n for n in names if n.startswith(TMP_PREFIX)]
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert list(manifest["files"]) == ["hotel-train-8-12-meter.json"]
-    if shm_before:
-        assert set(os.listdir("/dev/shm")) <= shm_before  # the shared-memory slots are gone
+    assert bool(created) == (jobs > 1)
+    if os.path.isdir("/dev/shm"):
+        assert not set(created) & set(os.listdir("/dev/shm"))  # the shared-memory slots are gone
     (tmp_path / f"{TMP_PREFIX}hotel-train-8-12-meter-multimodal.json-1-abcd").write_bytes(b"left by a killed run")
     results = Exporter(store, tmp_path, options).export([spec])
     assert [r.skipped for r in results] == [True, False]
@@ -289,8 +303,12 @@ def test_interrupted_export_leaves_no_partial_file_and_resumes(train_mini_store:
 
 
 @pytest.mark.parametrize("codec", ["zstd", "gzip"])
-def test_compressed_output_decompresses_to_the_same_bytes(eth_ucy_store: Path, eth_test_export: Path, cli, tmp_path: Path, codec: str) -> None:
-    cli("export", "--store", eth_ucy_store, "--out", tmp_path, "--folds", "eth", "--phases", "test", "--variants", "pixel-multimodal", "--compress", codec)
+@pytest.mark.parametrize("content_digest", [False, True], ids=["file-digest", "content-digest"])
+def test_compressed_output_decompresses_to_the_same_bytes(eth_ucy_store: Path, eth_test_export: Path, cli, tmp_path: Path, codec: str, content_digest: bool) -> None:
+    """A compressed file decompresses to the plain file; the manifest has the sha256 of the bytes
+    written, and the content's sha256 only with --content-digest (null without: not computed)."""
+    cli("export", "--store", eth_ucy_store, "--out", tmp_path, "--folds", "eth", "--phases", "test", "--variants", "pixel-multimodal", "--compress", codec,
+        *(["--content-digest"] if content_digest else []))
     suffix = {"zstd": ".zst", "gzip": ".gz"}[codec]
     packed = tmp_path / f"eth-test-8-12-pixel-multimodal.json{suffix}"
     if codec == "zstd":
@@ -302,7 +320,14 @@ def test_compressed_output_decompresses_to_the_same_bytes(eth_ucy_store: Path, e
     plain = eth_test_export / "eth-test-8-12-pixel-multimodal.json"
     assert data == plain.read_bytes()
     entry = json.loads((tmp_path / "manifest.json").read_text())["files"][packed.name]
-    assert entry["content_sha256"] == sha256(plain) and entry["sha256"] == sha256(packed)
+    assert entry["content_sha256"] == (sha256(plain) if content_digest else None) and entry["sha256"] == sha256(packed)
+    assert entry["content_bytes"] == plain.stat().st_size
+    if not content_digest:  # asked for later: the file is rebuilt, to compute it, to the same bytes
+        before = packed.read_bytes()
+        cli("export", "--store", eth_ucy_store, "--out", tmp_path, "--folds", "eth", "--phases", "test", "--variants", "pixel-multimodal", "--compress", codec,
+            "--content-digest")
+        entry = json.loads((tmp_path / "manifest.json").read_text())["files"][packed.name]
+        assert entry["content_sha256"] == sha256(plain) and packed.read_bytes() == before
 
 
 def frame_contents(data: bytes, codec: str) -> list[bytes]:
@@ -339,7 +364,8 @@ def test_compressed_bytes_do_not_depend_on_jobs(train_mini_store: Path, shared_r
         with monkeypatch.context() as m:
             for attr, value in patch.items():
                 m.setattr(writer, attr, value)
-            export_corpus(store, tmp_path / label, [spec], replace(options, jobs=jobs))
+            # the pool's run with the content digest, the others without: the bytes do not depend on it either
+            export_corpus(store, tmp_path / label, [spec], replace(options, jobs=jobs, content_digest=label == "pool"))
         runs[label] = (tmp_path / label / name).read_bytes()
     assert len(set(runs.values())) == 1, {k: hashlib.sha256(v).hexdigest() for k, v in runs.items()}
     frames = frame_contents(runs["pool"], codec)
@@ -347,6 +373,8 @@ def test_compressed_bytes_do_not_depend_on_jobs(train_mini_store: Path, shared_r
     assert len(frames) > 5 and b"".join(frames) == golden and all(f.endswith(b"\n") for f in frames)
     entry = json.loads((tmp_path / "pool" / "manifest.json").read_text())["files"][name]
     assert entry["content_sha256"] == TRAIN_MINI_SHA256["meter-multimodal"] and entry["sha256"] == hashlib.sha256(runs["pool"]).hexdigest()
+    inline = json.loads((tmp_path / "inline" / "manifest.json").read_text())["files"][name]
+    assert inline["content_sha256"] is None and inline["sha256"] == entry["sha256"] and inline["content_bytes"] == len(golden)
 
 
 @pytest.mark.parametrize("direct", [True, False], ids=["direct", "buffered"])

@@ -372,6 +372,23 @@ def test_export_refuses_when_the_disk_lacks_the_space(eth_ucy_store: Path, small
     assert (out / "eth-val-8-12-meter-multimodal.json.zst").is_file()
 
 
+def test_train_export_with_workers_refuses_before_writing(small_train_store: Path, small_fs: Path, cli) -> None:
+    """A train file built by 2 worker processes: they start building its first chunks (in memory)
+    while the parent estimates the sizes; the refusal still comes before a byte is written, with the
+    same one line, and the rerun with zstd writes the reference file (the same bytes as on a roomy disk)."""
+    out = small_fs / "corpus"
+    args = ("export", "--store", small_train_store, "--folds", "eth", "--phases", "train", "--variants", "meter", "--jobs", "2", "--no-progress")
+    proc = cli(*args, "--out", out, check=False)
+    assert proc.returncode == 2 and "--compress zstd needs ~18x less" in proc.stderr, proc.stderr
+    assert proc.stderr.strip().splitlines() == [line for line in proc.stderr.strip().splitlines() if line.startswith("error: ")]
+    assert not list(out.glob("eth-*")) and not temporaries(out)
+    cli(*args, "--out", out, "--compress", "zstd")
+    reference = small_fs.parent / "roomy"
+    cli(*args, "--out", reference, "--compress", "zstd", "--no-space-check")
+    name = "eth-train-8-12-meter.json.zst"
+    assert (out / name).read_bytes() == (reference / name).read_bytes()
+
+
 def test_disk_full_while_writing_is_one_line_and_keeps_earlier_files(eth_ucy_store: Path, small_fs: Path, cli) -> None:
     """ENOSPC in the middle of a file (space check off): exit 2 with one line naming the file, its
     temporary file removed, the file finished before it intact and in the manifest."""

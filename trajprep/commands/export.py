@@ -32,6 +32,7 @@ from trajprep.store import TrackStore
 @click.option("--shards", type=click.IntRange(min=1), default=None, help="Write each file as this many shards, <name>-00000-of-0000N.json[.zst] (they concatenate to the file).")
 @click.option("--shard-size", default=None, help="Write each file in shards of about this size as written, e.g. 1GB, 500MB (instead of --shards).")
 @click.option("--whole-digest/--no-whole-digest", default=True, show_default=True, help="Record the sha256 of a sharded file's whole content (one sequential pass; off: each shard's only, so a cluster builds shards fully in parallel).")
+@click.option("--content-digest", is_flag=True, help="Also record the sha256 of a compressed file's uncompressed content (one more pass over every byte, about a fifth of the CPU of a zstd export; plain files always have it).")
 @click.option("--min-peds", type=click.IntRange(min=1), default=None, help="Keep windows with at least this many pedestrians (default: 2, the paper's; trajnet: 1, every test trajectory).")
 @click.option("--tokenizer", "tokenizer_dir", type=click.Path(file_okay=False), default=None, help="Tokenizer directory the trainer config names (default: `tokenizer` beside --out).")
 @click.option("--use-slow-tokenizer/--use-fast-tokenizer", "use_slow_tokenizer", default=None, help="use_slow_tokenizer in the trainer config (default: slow on transformers 4.x, as the paper; fast on 5.x).")
@@ -57,6 +58,7 @@ def export(
     shards: int | None,
     shard_size: str | None,
     whole_digest: bool,
+    content_digest: bool,
     min_peds: int | None,
     tokenizer_dir: str | None,
     use_slow_tokenizer: bool | None,
@@ -99,7 +101,7 @@ def export(
         variants=chosen, profile=profile, jobs=jobs, compress=compress, window=window, split=split,
         trainer_config=trainer_config, tokenizer_dir=tokenizer_dir, use_slow_tokenizer=use_slow_tokenizer,
         dry_run=dry_run, space_check=space_check, shards=shards, shard_bytes=None if shard_size is None else parse_size(shard_size),
-        format=file_format, whole_digest=whole_digest,
+        format=file_format, whole_digest=whole_digest, content_digest=content_digest,
     )
     bar = StageProgress("export", unit="rec", mode="off" if dry_run else progress_mode(progress, quiet))
     t0 = time.perf_counter()

@@ -79,6 +79,7 @@ from trajprep.corpus.export import (
     free_bytes,
     parse_manifest,
     versions,
+    wants_whole_digest,
     whole_content_sha256,
 )
 from trajprep.corpus.inputs import load_phase
@@ -324,7 +325,7 @@ class ShardResult:
     bytes: int
     sha256: str
     content_bytes: int
-    content_sha256: str
+    content_sha256: str | None
     worker: str
 
 
@@ -431,17 +432,18 @@ def plan_task(job: PhaseJob, variants: tuple[str, ...], compress: str | None, fr
         }
 
 
-def _sink(out: _ShardDir, name: str, compress: str | None, file_format: str, units: str) -> Any:
+def _sink(out: _ShardDir, name: str, compress: str | None, file_format: str, units: str, content_digest: bool = False) -> Any:
     """The local engine's sink for the file (so the same bytes): JSON Lines (plain, zstd, gzip) or parquet."""
     if file_format == "parquet":
         from trajprep.corpus.parquet import ParquetSink
 
         return ParquetSink(out, name, units)  # type: ignore[arg-type]
-    return FileSink(out, name, compress)  # type: ignore[arg-type]
+    return FileSink(out, name, compress, content_digest=content_digest)  # type: ignore[arg-type]
 
 
 def write_shard(
-    job: PhaseJob, variant: str, segments: Sequence[tuple[str, int, int]], name: str, dest: Destination, compress: str | None, file_format: str = "json"
+    job: PhaseJob, variant: str, segments: Sequence[tuple[str, int, int]], name: str, dest: Destination, compress: str | None, file_format: str = "json",
+    content_digest: bool = False,
 ) -> ShardResult:
     """On a worker: build one shard (or a whole file) and put it in place atomically."""
     with _on_worker(name):
@@ -451,12 +453,12 @@ def write_shard(
         runner = InlineRunner({variant: ctx})
         try:
             if dest.remote:
-                stats = _write_remote(runner, chunks, name, dest, _sink, (compress, file_format, v.units))
+                stats = _write_remote(runner, chunks, name, dest, _sink, (compress, file_format, v.units, content_digest))
             else:
                 root = Path(dest.root)
                 if not root.is_dir():
                     raise ClusterError(f"{root}: no such directory here: --out must be on a filesystem the client and every worker share, or an fsspec URL")
-                with _sink(_ShardDir(root), name, compress, file_format, v.units) as sink:
+                with _sink(_ShardDir(root), name, compress, file_format, v.units, content_digest) as sink:
                     for _ in runner.run(chunks, sink):
                         pass
                 stats = sink.stats
@@ -928,7 +930,7 @@ class DaskExporter(Exporter):
             segments = [shard_segments(plan.blocks, i, count) for i in range(count)]
             if count > 1 and o.format == "parquet" and o.whole_digest:
                 raise ClusterError(_PARQUET_SHARDS.format(name=names[v], count=count))
-            whole = hashlib.sha256() if count > 1 and o.whole_digest else None
+            whole = hashlib.sha256() if count > 1 and wants_whole_digest(o) else None
             files.append(_File(v, names[v], keys[v], plan, shard_files, segments, sharded, t0, [None] * count, whole))
         for f in files:  # in the ledger before any worker writes (a foreign file of that name is refused here)
             if self._remote is not None:
@@ -942,7 +944,7 @@ class DaskExporter(Exporter):
         for f in files:
             for i, (file, segs) in enumerate(zip(f.files, f.segments)):
                 future = client.submit(
-                    write_shard, job, f.variant.name, segs, file, self.dest, o.compress, o.format,
+                    write_shard, job, f.variant.name, segs, file, self.dest, o.compress, o.format, o.content_digest,
                     key=f"trajprep-shard-{file}-{uuid.uuid4().hex[:8]}", pure=False, retries=self.retries, priority=-order,
                 )
                 futures[future] = (f, i)

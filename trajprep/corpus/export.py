@@ -34,7 +34,7 @@ from trajprep.corpus.inputs import SceneInfo, load_phase, store_captions
 from trajprep.corpus.kernel import compile_in_background
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.shards import shard_name, shard_segments
-from trajprep.corpus.writer import FORMATS, Chunk, ExportError, FileSink, Runner, compressed_layout, make_runner, output_name, plan_chunks
+from trajprep.corpus.writer import FORMATS, Chunk, ExportError, FileSink, PoolRunner, Runner, compressed_layout, make_runner, output_name, plan_chunks
 from trajprep.errors import SplitError, processing
 from trajprep.outputs import OutputDir
 from trajprep.integrity import DamagedFileError, json_object
@@ -107,6 +107,11 @@ class ExportOptions:
     # order, which no worker can share — off, a cluster's shards are built fully in parallel and the
     # manifest keeps each shard's content sha256 only (content_sha256 of a file in 2+ shards: null).
     whole_digest: bool = True
+    # The sha256 of a compressed file's uncompressed content (a plain file's is its own sha256, always
+    # recorded): one more pass over every byte of content, in file order, in one process — about a
+    # fifth of the CPU of a zstd export (benchmarks/export.py). Off: ``content_sha256`` null for
+    # compressed files; their ``sha256`` (of the bytes written) still proves them on resume and at check.
+    content_digest: bool = False
 
     def __post_init__(self) -> None:
         if self.format not in FORMATS:
@@ -131,6 +136,17 @@ def whole_content_sha256(piece_digests: Sequence[str], running: "hashlib._Hash |
     if len(piece_digests) == 1:
         return piece_digests[0]
     return None if running is None else running.hexdigest()
+
+
+def wants_whole_digest(options: ExportOptions) -> bool:
+    """Whether a file in several shards gets the sha256 of its whole content (``content_sha256``):
+    ``--whole-digest`` (the default), and for a compressed file ``--content-digest`` too. One rule
+    for both engines.
+
+    >>> wants_whole_digest(ExportOptions()), wants_whole_digest(ExportOptions(compress="zstd"))
+    (True, False)
+    """
+    return options.whole_digest and (options.compress is None or options.content_digest)
 
 
 @dataclass(frozen=True)
@@ -336,6 +352,10 @@ class Exporter:
         entry = self.manifest["files"].get(name)
         if name in self._rebuild or not entry or entry.get("key") != key:
             return False
+        if self.options.content_digest and entry.get("content_sha256") is None and (
+            "shards" not in entry or wants_whole_digest(self.options) or any(s.get("content_sha256") is None for s in entry["shards"])
+        ):
+            return False  # written without the content digest asked for now: rebuilt, to compute it
         if "shards" in entry:
             return all(self._finished(s["name"], s["bytes"]) for s in entry["shards"])
         return self._finished(name, entry.get("bytes"))
@@ -476,16 +496,19 @@ class Exporter:
             records = {v: sum(contexts[v.name].records_per_target(k) for k in contexts[v.name].task_names) * contexts[v.name].num_targets for v in todo}
             roomy = not self.options.dry_run and sum(records.values()) * RECORD_BYTES_BOUND < free_bytes(self.out)
             needed = self.options.dry_run or (self.options.space_check and not roomy)
-            estimates = {v: estimate_bytes(contexts[v.name], self.options.compress) for v in todo} if needed else {}
             if self.options.dry_run:
                 for v in todo:
-                    results[v] = FileResult(names[v], False, records[v], estimates[v], estimates[v] / PLAIN_BYTES_PER_SECOND, planned=True)
+                    estimate = estimate_bytes(contexts[v.name], self.options.compress)
+                    results[v] = FileResult(names[v], False, records[v], estimate, estimate / PLAIN_BYTES_PER_SECOND, planned=True)
                 ok = True
                 return [results[v] for v in variants]
-            if needed:
-                self._check_space({names[v]: estimates[v] for v in todo})
             runner = make_runner(contexts, jobs)
             plans = {v: self._plan(v, contexts[v.name]) for v in todo}
+            if needed:
+                if isinstance(runner, PoolRunner) and self.options.format == "json":
+                    # the workers build the first file's first chunks (in memory) while the sizes are estimated here
+                    runner.start(plans[todo[0]][0], self.options.compress)
+                self._check_space({names[v]: estimate_bytes(contexts[v.name], self.options.compress) for v in todo})
             progress.add_total(sum(c.records for v in todo for shard in plans[v] for c in shard))
             for v in todo:
                 with processing(self.out / names[v]):
@@ -516,7 +539,7 @@ class Exporter:
         t0 = time.perf_counter()
         counts = {kind: 0 for kind in ctx.task_names}
         sharded = self.options.shards is not None or self.options.shard_bytes is not None
-        whole = hashlib.sha256() if len(shards) > 1 and self.options.whole_digest else None
+        whole = hashlib.sha256() if len(shards) > 1 and wants_whole_digest(self.options) else None
         written = []
         files = [shard_name(name, i, len(shards)) if sharded else name for i in range(len(shards))]
         for file in files:  # a foreign file at any shard's name is refused before a shard is written
@@ -528,7 +551,7 @@ class Exporter:
 
                 sink_of = ParquetSink(self._out, file, variant.units, whole=whole)
             else:
-                sink_of = FileSink(self._out, file, self.options.compress, whole=whole)
+                sink_of = FileSink(self._out, file, self.options.compress, whole=whole, content_digest=self.options.content_digest)
             with sink_of as sink:
                 for chunk in runner.run(chunks, sink):
                     counts[chunk.kind] += chunk.records

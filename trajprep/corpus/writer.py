@@ -144,7 +144,7 @@ class FileStats:
     bytes: int            # size of the file as written
     sha256: str           # of the file as written
     content_bytes: int    # uncompressed
-    content_sha256: str   # of the uncompressed lines
+    content_sha256: str | None   # of the uncompressed lines (None: a compressed file without --content-digest)
 
 
 class FileSink:
@@ -155,14 +155,18 @@ class FileSink:
     :attr:`path`), or — compressed files — as frames someone else compressed (:meth:`write_frame`).
     """
 
-    def __init__(self, out: OutputDir, name: str, compress: str | None = None, whole: "hashlib._Hash | None" = None) -> None:
-        """``whole``: a hash that also gets the content (of a file written in shards, across them)."""
+    def __init__(
+        self, out: OutputDir, name: str, compress: str | None = None, whole: "hashlib._Hash | None" = None, content_digest: bool = True
+    ) -> None:
+        """``whole``: a hash that also gets the content (of a file written in shards, across them).
+        ``content_digest`` False: a compressed file's content is not hashed (a plain file's always is:
+        it is the file's sha256)."""
         if compress is not None and compress not in COMPRESSORS:
             raise ExportError(f"unknown compression {compress!r}; choose from {', '.join(COMPRESSORS)}")
         self.target = out.root / name
         self.compress = compress
         self._atomic = out.atomic(name)
-        self._content = hashlib.sha256()
+        self._content = hashlib.sha256() if compress is None or content_digest else None
         self._whole = whole
         self._content_size = 0
         self._file = hashlib.sha256()     # of the frames as written (compressed files)
@@ -196,7 +200,8 @@ class FileSink:
             self._flush = self._flusher.submit(os.fdatasync, self._handle.fileno())
 
     def _hash_content(self, view: memoryview) -> None:
-        self._content.update(view)
+        if self._content is not None:
+            self._content.update(view)
         if self._whole is not None:
             self._whole.update(view)
         self._content_size += view.nbytes
@@ -229,7 +234,7 @@ class FileSink:
         if self.plain:
             raise ExportError("a plain file has no frames")
         for part in content:
-            self._hash_content(memoryview(part))
+            self._hash_content(memoryview(part))  # (counted, and hashed where asked)
         view = memoryview(frame)
         self._file.update(view)
         self._handle.write(view)
@@ -258,7 +263,7 @@ class FileSink:
             self._handle.close()
         finally:
             if exc_type is None:
-                content = (self._content_size, self._content.hexdigest())
+                content = (self._content_size, self._content.hexdigest() if self._content is not None else None)
                 size = os.path.getsize(self.path)
                 if self.plain:
                     if size != self._content_size:
@@ -527,6 +532,22 @@ class PoolRunner:
             jobs, initializer=_init_worker, initargs=(contexts, [s.name for s in self._slots], assembler)
         )
         self._closed = False
+        self._started: tuple[Sequence[Chunk], str | None, deque, list, Iterator[Chunk]] | None = None
+
+    def start(self, chunks: Sequence[Chunk], codec: str | None) -> None:
+        """Start building the first chunks of the next :meth:`run` (into every free slot) before it is
+        called: the workers build while this process does the rest of its preparation (the space
+        check). Nothing reaches the disk before :meth:`run`."""
+        free = list(range(len(self._slots)))
+        building: deque = deque()
+        todo = iter(chunks)
+        while free:
+            chunk = next(todo, None)
+            if chunk is None:
+                break
+            slot = free.pop()
+            building.append((chunk, self._pool.apply_async(_build_chunk, (chunk, slot, codec))))
+        self._started = (chunks, codec, building, free, todo)
 
     def run(self, chunks: Sequence[Chunk], sink: FileSink) -> Iterator[Chunk]:
         """Write ``chunks`` into ``sink`` in order, yielding each chunk once it is hashed and handed on."""
@@ -548,10 +569,18 @@ class PoolRunner:
 
     def _run(self, chunks: Sequence[Chunk], sink: FileSink, codec: str | None, direct: tuple | None) -> Iterator[Chunk]:
         """:meth:`run`; ``direct``: (O_DIRECT fd, writer threads, staging buffers) or None."""
-        free = list(range(len(self._slots)))
-        building: deque = deque()
+        started, self._started = self._started, None
+        if started is not None and (started[0] is not chunks or started[1] != codec):
+            for _, result in started[2]:  # started for another file: let those builds end, unused
+                result.wait()
+            started = None
+        if started is not None:
+            _, _, building, free, todo = started
+        else:
+            free = list(range(len(self._slots)))
+            building = deque()
+            todo = iter(chunks)
         writing: deque = deque()
-        todo = iter(chunks)
 
         def submit() -> None:
             while free:
