@@ -296,11 +296,14 @@ def test_sigkill_during_tokenizer_training_then_rerun(tmp_path: Path, shared_roo
 # ------------------------------------------------------------------------------------ signals, locks
 
 
+@pytest.mark.parametrize("jobs", ["1", "2"])
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_interrupt_and_terminate_remove_temporaries(small_train_store: Path, tmp_path: Path, sig: int, code: int) -> None:
-    """Ctrl-C (SIGINT) and SIGTERM during a train export: exit 130 / 143, no temporary file left."""
+def test_interrupt_and_terminate_remove_temporaries(small_train_store: Path, tmp_path: Path, sig: int, code: int, jobs: str) -> None:
+    """Ctrl-C (SIGINT) and SIGTERM during a train export: exit 130 / 143, no temporary file left, no
+    traceback — with worker processes too (stopped by the parent, they die quietly: they do not
+    keep the parent's SIGTERM handler, which raises)."""
     out = tmp_path / "corpus"
-    proc = popen("export", "--store", small_train_store, "--out", out, "--folds", "eth", "--phases", "train", "--variants", "meter", "--jobs", "1")
+    proc = popen("export", "--store", small_train_store, "--out", out, "--folds", "eth", "--phases", "train", "--variants", "meter", "--jobs", jobs)
     end = time.monotonic() + 60
     while not [p for p in temporaries(out) if "eth-train" in p.name] and proc.poll() is None and time.monotonic() < end:
         time.sleep(0.001)

@@ -403,9 +403,20 @@ class _WorkerState:
 _WORKER: list[_WorkerState] = []
 
 
+# A worker inherits the parent's signal handlers at fork (trajprep.cli raises Terminated on SIGTERM,
+# Ctrl-C reaches the whole process group): stopped by its parent (Pool.terminate sends SIGTERM), a
+# worker must die quietly, not print a traceback beside the parent's one-line error. The parent
+# blocks these signals while it forks (PoolRunner), so none lands before the worker has reset them.
+_WORKER_SIGNALS = ("SIGTERM", "SIGINT")
+
+
 def _init_worker(contexts: dict[str, FileContext], slot_names: list[str], assembler: ChunkAssembler) -> None:
+    import signal
     from multiprocessing import shared_memory
 
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool on Ctrl-C
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {getattr(signal, n) for n in _WORKER_SIGNALS})
     slots = [shared_memory.SharedMemory(name=n) for n in slot_names]
     _WORKER.append(_WorkerState(contexts, slots, assembler))
 
@@ -528,9 +539,16 @@ class PoolRunner:
         assembler = ChunkAssembler()
         assembler.kernel.warm_up()  # compile once here; the forked workers inherit the machine code
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        self._pool = multiprocessing.get_context(method).Pool(
-            jobs, initializer=_init_worker, initargs=(contexts, [s.name for s in self._slots], assembler)
-        )
+        import signal
+
+        # (the pool's own threads, started here, keep them blocked: a worker they fork later unblocks them too)
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {getattr(signal, n) for n in _WORKER_SIGNALS})
+        try:
+            self._pool = multiprocessing.get_context(method).Pool(
+                jobs, initializer=_init_worker, initargs=(contexts, [s.name for s in self._slots], assembler)
+            )
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         self._closed = False
         self._started: tuple[Sequence[Chunk], str | None, deque, list, Iterator[Chunk]] | None = None
 
