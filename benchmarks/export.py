@@ -27,7 +27,8 @@ deleted after each run (case (b) writes ~11 GB).
 same filesystem by a plain loop of 16 MiB ``write`` calls and one ``fdatasync``, timed the same way —
 and the export's ratio to it (exports are durable: every file fsynced before its rename).
 
-``--goals``: cases b, the floor, bz and bzd in one run (issue #23), each goal printed as met or NOT met:
+``--goals``: cases bz (three runs), bzd, then b three times, each followed by the floor (the disk's speed drifts
+by ±30 % over minutes: the medians are compared), in one run (issue #23), each goal printed as met or NOT met:
 plain eth train within 1.15x of the floor, zstd wall at most the plain wall with at least 1.8 cores
 busy (CPU seconds of the process tree / wall), and with ``--cases ...,full`` the whole corpus in zstd
 within 600 s. Every figure is printed beside ``/proc/loadavg`` before and after its run: on a machine
@@ -63,12 +64,23 @@ CASES = {
     "full": {"args": ["--compress", "zstd"], "paper": "not measured", "repeat": 1},
 }
 SETTLED_BYTES = 64 << 20
+QUIET_CORES = 0.15
+GOAL_REPEATS = {"b": 3, "bz": 3}  # --goals: medians of these (b: each run followed by the floor)
 GOALS = {"floor_ratio": 1.15, "zstd_over_plain": 1.0, "zstd_cores": 1.8, "full_s": 600.0}
+
+
+def _cpu_ticks() -> tuple[int, int]:
+    """(all, idle + iowait) jiffies of every CPU so far, from /proc/stat."""
+    with open("/proc/stat") as fh:
+        values = [int(v) for v in fh.readline().split()[1:]]
+    return sum(values), values[3] + values[4]
 
 
 def settle(limit_s: float = 120.0) -> float:
     """``sync``, then wait until the kernel holds under :data:`SETTLED_BYTES` dirty or under writeback
-    (at most ``limit_s``); returns the seconds waited."""
+    and the CPUs are quiet (under :data:`QUIET_CORES` busy over a second: the kernel's own work after
+    the last case, freeing a deleted 11 GB file's blocks for one, is not billed to the next); at most
+    ``limit_s``; returns the seconds waited."""
     t0 = time.perf_counter()
     os.sync()
     while time.perf_counter() - t0 < limit_s:
@@ -77,7 +89,14 @@ def settle(limit_s: float = 120.0) -> float:
         if sum(kb.values()) * 1024 < SETTLED_BYTES:
             break
         time.sleep(0.5)
-    time.sleep(1.0)
+    cores = os.cpu_count() or 1
+    while time.perf_counter() - t0 < limit_s:
+        before = _cpu_ticks()
+        time.sleep(1.0)
+        after = _cpu_ticks()
+        total = after[0] - before[0]
+        if total and cores * (1 - (after[1] - before[1]) / total) < QUIET_CORES:
+            break
     return time.perf_counter() - t0
 
 
@@ -286,7 +305,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.goals:
         args.floor = True
         extra = [c for c in args.cases.split(",") if c.strip() == "full"]
-        args.cases = ",".join(["b", "bz", "bzd", *extra])
+        # the zstd cases first, on a machine that has not just written and deleted 2 x 11 GB; b and the floor alternate
+        args.cases = ",".join(["bz", "bzd", "b", *extra])
     results: dict[str, dict] = {}
     compile_sources()
     tmp = None
@@ -298,10 +318,16 @@ def main(argv: list[str] | None = None) -> None:
     try:
         for name in args.cases.split(","):
             name = name.strip()
-            repeat = args.repeat or CASES[name]["repeat"]
+            repeat = args.repeat or (GOAL_REPEATS.get(name, 1) if args.goals else CASES[name]["repeat"])
             # timing runs unsampled, then (unless told otherwise) one more run for the memory figures
             sampled = not args.no_memory and (name != "full" or args.memory)
-            runs = [run_case(name, store, args.jobs, args.keep and not sampled and i == repeat - 1, sample=False) for i in range(repeat)]
+            floors: list[float] = []
+            runs = []
+            for i in range(repeat):
+                runs.append(run_case(name, store, args.jobs, args.keep and not sampled and i == repeat - 1, sample=False))
+                if args.floor and name == "b":  # alternating with the export: this disk's speed drifts by ±30 % over minutes
+                    settle()
+                    floors.append(write_floor(runs[-1]["bytes"], Path(tempfile.gettempdir())))
             memory = [run_case(name, store, args.jobs, args.keep)] if sampled else []
             walls = sorted(r["wall_s"] for r in runs)
             r = dict(runs[len(runs) // 2])
@@ -329,13 +355,13 @@ def main(argv: list[str] | None = None) -> None:
             )
             print(json.dumps(r), flush=True)
             results[name] = r
-            if args.floor and name == "b":
-                settle()
-                load_before = loadavg()
-                floor = write_floor(r["bytes"], Path(tempfile.gettempdir()))
-                results["floor"] = {"wall_s": floor}
-                print(f"(b floor) plain write + fdatasync of {r['bytes'] / 1e9:.2f} GB on the same disk: {floor:.2f} s; "
-                      f"durable export / floor = {r['wall_s'] / floor:.2f} [loadavg {load_before} before, {loadavg()} after]", flush=True)
+            if floors:
+                floor = statistics.median(floors)
+                results["floor"] = {"wall_s": floor, "runs": floors}
+                pairs = ", ".join(f"{x['wall_s']:.2f}/{f:.2f}" for x, f in zip(runs, floors))
+                print(f"(b floor) plain write + fdatasync of {r['bytes'] / 1e9:.2f} GB on the same disk, after each run of (b): "
+                      f"median {floor:.2f} s; durable export / floor = {r['wall_s'] / floor:.2f} (medians; export/floor per pair: {pairs}) "
+                      f"[loadavg {loadavg()}]", flush=True)
         if args.goals:
             report_goals(results)
     finally:
