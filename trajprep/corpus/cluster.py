@@ -23,8 +23,8 @@ the other's output.
   and a task that raises is retried :data:`RETRIES` times. Temporaries of dead workers are removed
   when the phase's files are done (and by the next run). Nothing is ever visible under a final name
   before it is complete.
-- **The whole-file digest.** The manifest records the sha256 of a sharded file's whole content; no
-  worker can compute it (SHA-256 is sequential), so the client reads the shards back in order as they
+- **The whole-file digest.** The manifest records the sha256 of a sharded file's whole content (a
+  compressed file's only with ``--content-digest``, as on the local engine); no worker can compute it (SHA-256 is sequential), so the client reads the shards back in order as they
   complete (a thread per file) and checks each against what its worker reported. That pass is
   serial: at ~1.7 s per GB of zstd content on one core (decompress + hash) it caps a cluster at about
   the rate of one or two workers. ``--no-whole-digest`` (``ExportOptions.whole_digest=False``) skips
