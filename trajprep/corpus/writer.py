@@ -556,16 +556,20 @@ class PoolRunner:
         """Start building the first chunks of the next :meth:`run` (into every free slot) before it is
         called: the workers build while this process does the rest of its preparation (the space
         check). Nothing reaches the disk before :meth:`run`."""
-        free = list(range(len(self._slots)))
         building: deque = deque()
+        free = list(range(len(self._slots)))
         todo = iter(chunks)
+        self._submit(building, free, todo, codec)
+        self._started = (chunks, codec, building, free, todo)
+
+    def _submit(self, building: deque, free: list, todo: Iterator[Chunk], codec: str | None) -> None:
+        """Hand the next chunks of ``todo`` to the workers, one per free slot."""
         while free:
             chunk = next(todo, None)
             if chunk is None:
-                break
+                return
             slot = free.pop()
             building.append((chunk, self._pool.apply_async(_build_chunk, (chunk, slot, codec))))
-        self._started = (chunks, codec, building, free, todo)
 
     def run(self, chunks: Sequence[Chunk], sink: FileSink) -> Iterator[Chunk]:
         """Write ``chunks`` into ``sink`` in order, yielding each chunk once it is hashed and handed on."""
@@ -592,21 +596,14 @@ class PoolRunner:
             for _, result in started[2]:  # started for another file: let those builds end, unused
                 result.wait()
             started = None
-        if started is not None:
-            _, _, building, free, todo = started
-        else:
-            free = list(range(len(self._slots)))
-            building = deque()
-            todo = iter(chunks)
+        if started is None:
+            self.start(chunks, codec)
+            started, self._started = self._started, None
+        _, _, building, free, todo = started
         writing: deque = deque()
 
         def submit() -> None:
-            while free:
-                chunk = next(todo, None)
-                if chunk is None:
-                    return
-                slot = free.pop()
-                building.append((chunk, self._pool.apply_async(_build_chunk, (chunk, slot, codec))))
+            self._submit(building, free, todo, codec)
 
         def reclaim(block: bool) -> None:
             while writing and (block or writing[0].ready()):
