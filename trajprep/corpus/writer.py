@@ -556,11 +556,15 @@ class PoolRunner:
         """Start building the first chunks of the next :meth:`run` (into every free slot) before it is
         called: the workers build while this process does the rest of its preparation (the space
         check). Nothing reaches the disk before :meth:`run`."""
+        self._started = self._begin(chunks, codec)
+
+    def _begin(self, chunks: Sequence[Chunk], codec: str | None) -> tuple[Sequence[Chunk], str | None, deque, list, Iterator[Chunk]]:
+        """Submit the first chunks, one per slot: (chunks, codec, builds in flight, free slots, the rest)."""
         building: deque = deque()
         free = list(range(len(self._slots)))
         todo = iter(chunks)
         self._submit(building, free, todo, codec)
-        self._started = (chunks, codec, building, free, todo)
+        return chunks, codec, building, free, todo
 
     def _submit(self, building: deque, free: list, todo: Iterator[Chunk], codec: str | None) -> None:
         """Hand the next chunks of ``todo`` to the workers, one per free slot."""
@@ -596,10 +600,7 @@ class PoolRunner:
             for _, result in started[2]:  # started for another file: let those builds end, unused
                 result.wait()
             started = None
-        if started is None:
-            self.start(chunks, codec)
-            started, self._started = self._started, None
-        _, _, building, free, todo = started
+        _, _, building, free, todo = started if started is not None else self._begin(chunks, codec)
         writing: deque = deque()
 
         def submit() -> None:
