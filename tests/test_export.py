@@ -407,6 +407,48 @@ def test_direct_writes_of_worker_processes_give_the_papers_file(train_mini_store
             shutil.rmtree(out, ignore_errors=True)
 
 
+def test_parent_keeps_several_direct_writes_in_flight(train_mini_store: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With a slow disk (every direct write made to take 50 ms) and chunks built faster than they
+    are written, the parent goes on hashing the built chunks and hands each to a writer thread:
+    nearly every write starts while others are in flight, up to DIRECT_WRITERS at once (it used to
+    wait for every write before taking the next chunk: the disk was idle while the parent hashed,
+    ~0.5 GB/s where it takes ~0.7), and the file is still the paper's bytes."""
+    import threading
+    import time
+
+    from trajprep.corpus import writer
+
+    probe = tmp_path / "probe"
+    probe.write_bytes(b"")
+    if not writer.takes_direct_writes(probe):
+        pytest.skip("this filesystem takes no O_DIRECT writes")
+    lock, state = threading.Lock(), {"now": 0, "most": 0, "writes": 0, "overlapping": 0}
+    real = writer._write_direct
+
+    def slow_write(*args: object) -> None:
+        with lock:
+            state["now"] += 1
+            state["most"] = max(state["most"], state["now"])
+            state["writes"] += 1
+            state["overlapping"] += state["now"] > 1
+        try:
+            time.sleep(0.05)
+            real(*args)
+        finally:
+            with lock:
+                state["now"] -= 1
+
+    monkeypatch.setattr(writer, "_write_direct", slow_write)
+    monkeypatch.setattr(writer, "CHUNK_BYTES", 1 << 20)  # ~20 chunks
+    store = TrackStore.open(train_mini_store)
+    spec = PhaseSpec("hotel", "train", (SplitPart("eth-ucy", "biwi_hotel", "train"),))
+    export_corpus(store, tmp_path / "out", [spec], ExportOptions(variants=(Variant.parse("meter-multimodal"),), jobs=2, trainer_config=False))
+    assert sha256(tmp_path / "out" / "hotel-train-8-12-meter-multimodal.json") == TRAIN_MINI_SHA256["meter-multimodal"]
+    # (before: one write at a time but for the last few, once no chunk was left to build)
+    assert state["writes"] >= 20 and state["most"] == writer.DIRECT_WRITERS, state
+    assert state["overlapping"] >= 0.8 * state["writes"], state
+
+
 def test_load_dataset_reads_an_exported_file(eth_test_export: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
     datasets = pytest.importorskip("datasets")

@@ -392,6 +392,18 @@ def test_train_export_with_workers_refuses_before_writing(small_train_store: Pat
     assert (out / name).read_bytes() == (reference / name).read_bytes()
 
 
+def test_disk_full_in_a_train_file_of_worker_processes_is_one_line(small_train_store: Path, small_fs: Path, cli) -> None:
+    """The plain train file of 2 workers, written direct by the parent's threads: on a 24 MiB tmpfs
+    the disk fills in the middle of the file (space check off), exit 2 with one line naming it, no
+    temporary file left, no file in its place."""
+    out = small_fs / "corpus"
+    proc = cli("export", "--store", small_train_store, "--out", out, "--folds", "eth", "--phases", "train", "--variants", "meter",
+               "--jobs", "2", "--no-progress", "--no-space-check", check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"error: {out / 'eth-train-8-12-meter.json'}: cannot write: no space left on the device"]
+    assert not temporaries(out) and not (out / "eth-train-8-12-meter.json").exists()
+
+
 def test_disk_full_while_writing_is_one_line_and_keeps_earlier_files(eth_ucy_store: Path, small_fs: Path, cli) -> None:
     """ENOSPC in the middle of a file (space check off): exit 2 with one line naming the file, its
     temporary file removed, the file finished before it intact and in the manifest."""

@@ -64,8 +64,9 @@ FLUSH_BYTES = 64 << 20
 # the page-cache copy of a buffered write cost ~1 s of CPU per GB here (10 s of the eth train
 # export's 33 s, on a 2-core machine). Direct writes need block-aligned offsets, sizes and memory.
 DIRECT_ALIGN = 4096
-# threads of the parent writing direct: this disk took 0.34-0.36 GB/s with 2 writes of 16 MiB in flight,
-# 0.42 GB/s with 4 (as buffered writes)
+# threads of the parent writing direct (each write holds a slot): the eth train export took 16.4,
+# 16.6 and 15.7 s (medians of three alternating rounds) with 2, 4 and 8 of them, within this disk's
+# drift; 4 keeps the memory of 8 slots
 DIRECT_WRITERS = 4
 
 
@@ -607,7 +608,10 @@ class PoolRunner:
             self._submit(building, free, todo, codec)
 
         def reclaim(block: bool) -> None:
-            while writing and (block or writing[0].ready()):
+            """Free the slots of the writes done; ``block``: first wait for the oldest one."""
+            if block and writing:
+                free.append(writing.popleft().get())
+            while writing and writing[0].ready():
                 free.append(writing.popleft().get())
 
         try:
@@ -669,10 +673,13 @@ class PoolRunner:
                 view.release()
                 if frame is not None:
                     frame.release()
-            reclaim(block=not free)
+            # wait for a write only when the workers have nothing left to build: while built chunks
+            # wait here, hashing the next one beside the writes keeps several writes in flight
+            reclaim(block=not free and not building)
             submit()
             yield chunk
-        reclaim(block=True)
+        while writing:
+            reclaim(block=True)
         if pending:  # the last partial block, buffered (the sink fsyncs the file before its rename)
             sink.write_at(pending, aligned)
 
