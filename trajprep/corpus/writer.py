@@ -474,7 +474,9 @@ def _write_direct(fd: int, fallback: str, staging: "queue.SimpleQueue", head: by
     view = memoryview(buffer)
     try:
         view[: len(head)] = head
-        view[len(head) : length] = source[: length - len(head)]
+        # numpy's copy releases the GIL (a memoryview's holds it ~3 ms per chunk, while the parent's
+        # thread waits to hash the next one)
+        np.copyto(np.frombuffer(buffer, np.uint8, length - len(head), len(head)), np.frombuffer(source, np.uint8, length - len(head)))
         done = 0
         while done < length:
             try:
@@ -639,14 +641,17 @@ class PoolRunner:
             frame = buf[SLOT_BYTES : SLOT_BYTES + framed] if framed else None
             try:
                 if direct:
-                    sink.absorb(view, flush=False)
                     length = (len(pending) + size) // DIRECT_ALIGN * DIRECT_ALIGN
                     if length >= len(pending) and length > 0:
+                        # the write first, then the hash (of the same slot, beside it): the disk gets
+                        # the chunk as soon as it is built
                         source = buf[:size]
                         future = writers.submit(_write_direct, direct_fd, str(sink.path), staging, pending, source, length, aligned)
                         writing.append(_Write(future, slot, source))
                         pending, aligned = bytes(view[length - len(pending) :]), aligned + length
+                        sink.absorb(view, flush=False)
                     else:  # less than a block in all: nothing to write yet
+                        sink.absorb(view, flush=False)
                         pending += bytes(view)
                         free.append(slot)
                     if overflow:
