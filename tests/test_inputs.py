@@ -515,11 +515,14 @@ def test_h_json_refuses_strings_and_non_numbers(tmp_path: Path, data_root: Path,
 
 @pytest.mark.parametrize(
     "entry, problem",
-    [("1e999", "overflows"), ("NaN", "non-finite"), ("-Infinity", "non-finite"), ("1" + "0" * 400, "overflows"), ("1e-400", "underflows")],
+    [("1e999", "overflows"), ("NaN", "non-finite"), ("-Infinity", "non-finite"), ("1" + "0" * 400, "overflows"), ("1" + "0" * 5000, "overflows"),
+     ("1e-400", "underflows")],
+    ids=["1e999", "NaN", "-Infinity", "401-digit-integer", "5001-digit-integer", "1e-400"],
 )
 def test_h_json_refuses_non_finite_overflowing_and_underflowing_numbers(tmp_path: Path, entry: str, problem: str) -> None:
-    """JSON numbers that overflow (1e999; a 401-digit integer, an OverflowError in numpy), NaN/Infinity
-    (which Python's json takes) and 1e-400 (which it turns into 0.0) are typed errors."""
+    """JSON numbers that overflow (1e999; a 401-digit integer, an OverflowError in numpy; a 5001-digit
+    one, beyond the 4300 digits Python's int() takes), NaN/Infinity (which Python's json takes) and
+    1e-400 (which it turns into 0.0) are typed errors."""
     path = tmp_path / "H.json"
     path.write_text('{"homog": [[%s, 0, 0], [0, 1, 0], [0, 0, 1]]}' % entry)
     with pytest.raises(InputFormatError) as info:

@@ -392,6 +392,21 @@ def test_train_export_with_workers_refuses_before_writing(small_train_store: Pat
     assert (out / name).read_bytes() == (reference / name).read_bytes()
 
 
+def test_failed_first_ingest_leaves_no_directory(data_root: Path, small_fs: Path, cli) -> None:
+    """The disk fills while a new store's first files are written (the tmpfs filled by the test's own
+    file but for 64 KiB): exit 2 with one line, and no store directory is left behind, not even the
+    empty ``tracks/`` that the tracks file was being written into."""
+    filler = small_fs / "filler"
+    with filler.open("wb") as f:
+        f.write(b"\0" * (os.statvfs(small_fs).f_bavail * os.statvfs(small_fs).f_frsize - (64 << 10)))
+    store = small_fs / "store"
+    proc = cli("ingest", "--data", data_root, "--out", store, "eth-ucy", check=False)
+    assert proc.returncode == 2, proc.stderr
+    errors = [line for line in proc.stderr.strip().splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "no space left on the device" in errors[0], proc.stderr
+    assert not store.exists(), sorted(str(p.relative_to(small_fs)) for p in store.rglob("*"))
+
+
 def test_disk_full_in_a_train_file_of_worker_processes_is_one_line(small_train_store: Path, small_fs: Path, cli) -> None:
     """The plain train file of 2 workers, written direct by the parent's threads: on a 24 MiB tmpfs
     the disk fills in the middle of the file (space check off), exit 2 with one line naming it, no

@@ -286,6 +286,20 @@ def test_store_records_specs_and_reingests_one(tmp_path: Path, cli) -> None:
     assert proc.returncode == 1 and "different  input walk.csv" in proc.stdout
 
 
+def test_verify_data_error_names_a_spec_dataset_as_not_verified(tmp_path: Path, cli) -> None:
+    """``--verify-data error`` asks for the pinned check, which a spec dataset has none of: the ingest
+    goes on and says in one note that its files were not verified and how to compare them later; the
+    default mode says nothing of it."""
+    data = tmp_path / "data"
+    shutil.copytree(EXAMPLES, data)
+    asked = cli("ingest", "--data", data, "--out", tmp_path / "store", "--spec", data / "walk.toml", "--verify-data", "error")
+    notes = [line for line in asked.stderr.splitlines() if "data check" in line]
+    assert notes == ["note: data check: walk: no pinned manifest (a spec or a reader of one's own), files not verified; "
+                     "the store records their sha256 (`trajprep data check --store STORE` compares them later)"], asked.stderr
+    plain = cli("ingest", "--data", data, "--out", tmp_path / "store2", "--spec", data / "walk.toml")
+    assert "data check" not in plain.stderr
+
+
 def test_damaged_spec_tracks_name_the_spec_rebuild(tmp_path: Path, cli) -> None:
     """A spec dataset's damaged tracks file is named with the ingest that rebuilds it, which names the
     dataset by its recorded spec file (a spec dataset is not a built-in name); running that command

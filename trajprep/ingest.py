@@ -43,7 +43,8 @@ def ingest(
     ``verify_data``: first compare the files the readers need with the pinned manifest
     (:func:`trajprep.data.check.require_data`, sizes only: milliseconds) and name the first problem —
     as a :class:`~trajprep.errors.DataCheckWarning` (``"note"``: a copy of one's own may differ on
-    purpose; the readers then judge it), as the error (``"error"``), or not at all (``"off"``).
+    purpose; the readers then judge it), as the error (``"error"``: datasets without a pinned manifest,
+    a spec's, are then named in a warning as not verified), or not at all (``"off"``).
     """
     if verify_data not in VERIFY_MODES:
         raise TrajprepError(f"verify_data must be one of {', '.join(VERIFY_MODES)}, not {verify_data!r}")
@@ -56,11 +57,18 @@ def ingest(
         from trajprep.data.check import DataCheckError, require_data
 
         try:
-            require_data(data_root, names)
+            unpinned = require_data(data_root, names)
         except DataCheckError as exc:
             if verify_data == "error":
                 raise
             warnings.warn(f"data check: {exc}", DataCheckWarning, stacklevel=2)
+        else:
+            if verify_data == "error" and unpinned:  # asked to verify: say what could not be
+                warnings.warn(
+                    f"data check: {', '.join(unpinned)}: no pinned manifest (a spec or a reader of one's own), files not verified; "
+                    "the store records their sha256 (`trajprep data check --store STORE` compares them later)",
+                    DataCheckWarning, stacklevel=2,
+                )
     # every reader's input list first: a spec's glob matching nothing, a missing file... fail before
     # the store directory is touched
     inputs = {name: reader.inputs(data_root) for name, reader in chosen.items()}

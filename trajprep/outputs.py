@@ -146,6 +146,7 @@ class OutputDir:
         self._lock_fd: int | None = None
         self._files: dict[str, None] = {}
         self._created: list[Path] = []
+        self._subdirs: list[Path] = []  # directories under root this run made for its files
 
     # ------------------------------------------------------------------ ledger
 
@@ -241,6 +242,11 @@ class OutputDir:
 
     def __exit__(self, exc_type: type[BaseException] | None, *rest: object) -> None:
         try:
+            if exc_type is not None:
+                # a failed run leaves no empty directory of its own making (rmdir takes only empty ones)
+                for d in sorted(self._subdirs, key=lambda d: len(d.parts), reverse=True):
+                    with contextlib.suppress(OSError):
+                        d.rmdir()
             if exc_type is not None and self._created and not any((self.root / r).exists() for r in self._files):
                 # a failed first run leaves no empty output behind (nothing was written but our marks)
                 for name in (LEDGER, LOCK):
@@ -342,10 +348,12 @@ class OutputDir:
         """Yield a temporary path; on success it is fsynced and renamed onto ``root/rel`` (durable).
         An OSError of the filesystem becomes :class:`OutputWriteError` naming the file."""
         target = self.claim(rel)
+        missing = [d for d in (target.parent, *target.parent.parents) if _inside(d, self.root) and d != self.root and not d.exists()]
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise write_error(target.parent, exc) from None
+        self._subdirs.extend(missing)
         with atomic_file(target) as tmp:
             yield tmp
 

@@ -20,7 +20,7 @@ from trajprep.readers.gcs import GcsOptions
 @click.option("--overwrite", is_flag=True, help="Rebuild even if inputs are unchanged (and drop datasets not named).")
 @click.option("--gcs-max-frame", type=int, default=GcsOptions.max_frame, show_default=True, help="GCS: keep frames <= this (the labelled range); -1 keeps all.")
 @click.option("--verify-data", type=click.Choice(VERIFY_MODES), default="note", show_default=True,
-              help="First compare the needed files with the pinned manifest (trajprep data check, sizes): note the first problem, stop on it (error), or skip.")
+              help="First compare the needed files with the pinned manifest (trajprep data check, sizes): note the first problem, stop on it (error; a dataset without a pinned manifest, a spec, is named as not verified), or skip.")
 @click.option("--spec", "specs", multiple=True, type=click.Path(dir_okay=False),
               help="A dataset described in a TOML spec file (docs/own-data.md), or the name of a spec shipped with trajprep (eth-ucy, trajnet2018); repeat for several. Alone: only the spec datasets.")
 @click.argument("datasets", nargs=-1, type=click.Choice(DATASETS))

@@ -235,15 +235,17 @@ def check_data(
     )
 
 
-def require_data(data_root: Path, datasets: Iterable[str], *, verify: str = "size", manifest: Manifest | None = None) -> None:
+def require_data(data_root: Path, datasets: Iterable[str], *, verify: str = "size", manifest: Manifest | None = None) -> tuple[str, ...]:
     """Raise :class:`DataCheckError` naming the first file a reader of ``datasets`` needs that is missing,
-    unreadable or different from the pinned manifest. Datasets the manifest does not know (a reader of
-    the caller's own) are skipped. ``verify="size"`` (default) only stats the files (milliseconds);
-    ``"sha256"`` also hashes them (through the hash cache)."""
+    unreadable or different from the pinned manifest. Datasets the manifest does not know (a spec, a
+    reader of the caller's own) are not checked: returns their names. ``verify="size"`` (default)
+    only stats the files (milliseconds); ``"sha256"`` also hashes them (through the hash cache)."""
     manifest = manifest or load_manifest()
+    datasets = list(datasets)
     known = [d for d in datasets if d in manifest.datasets]
+    unpinned = tuple(d for d in datasets if d not in manifest.datasets)
     if not known:
-        return
+        return unpinned
     report = check_data(Path(data_root), known, verify=verify, cache=verify == "sha256", manifest=manifest)
     for dataset in report.datasets:
         bad = dataset.problems(needed=True)
@@ -256,3 +258,4 @@ def require_data(data_root: Path, datasets: Iterable[str], *, verify: str = "siz
                 f"{Path(data_root) / first.rel}: {first.detail or first.state.value}{more}; {dataset.name} needs it "
                 f"(run `trajprep data check {dataset.name}` for the list, `trajprep data fetch {dataset.name}` to get it)",
             )
+    return unpinned

@@ -92,9 +92,10 @@ def load_homography_json(path: Path) -> np.ndarray:
     try:
         # Python's json takes NaN/Infinity and turns 1e-400 into 0.0 silently: numbers are checked as
         # written (JSON's number grammar is within trajprep's, so only underflow/overflow can fail).
-        tree = json.loads(
-            read_text(path, "GCS homography"), parse_float=lambda token: parse_number(path, None, token), parse_constant=non_finite
-        )
+        # Integers too: int() of more than 4300 digits raises a bare ValueError, and one beyond float64
+        # an OverflowError later in numpy; as floats they are checked like any other number.
+        number = lambda token: parse_number(path, None, token)  # noqa: E731
+        tree = json.loads(read_text(path, "GCS homography"), parse_float=number, parse_int=number, parse_constant=non_finite)
     except json.JSONDecodeError as exc:
         raise InputFormatError(path, exc.lineno, exc.msg, "invalid JSON") from exc
     except RecursionError as exc:  # a deeply nested document
@@ -108,10 +109,7 @@ def load_homography_json(path: Path) -> np.ndarray:
             if not _is_number(value):
                 # np.asarray would turn "0.5" into 0.5: a number written as a string is refused
                 raise InputFormatError(path, None, value, "homography entry is not a JSON number")
-    try:
-        matrix = np.array(h, dtype=np.float64)
-    except OverflowError as exc:  # an integer literal beyond float64
-        raise InputFormatError(path, None, h, "homography entry overflows float64") from exc
+    matrix = np.array(h, dtype=np.float64)
     if not np.isfinite(matrix).all():  # json takes NaN, Infinity and 1e999
         raise InputFormatError(path, None, h, "expected 'homog': a 3x3 matrix of finite numbers")
     if abs(np.linalg.det(matrix)) < 1e-15:
