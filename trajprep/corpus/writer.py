@@ -627,8 +627,9 @@ class PoolRunner:
 
     def _loop(self, submit: Callable[[], None], reclaim: Callable[[bool], None], building: deque, writing: deque, free: list,
               sink: FileSink, codec: str | None, direct: tuple | None) -> Iterator[Chunk]:
-        """Take the built slots in chunk order: hash, then write (plain), append the frame
-        (compressed) or hand the lines on (parquet); free each slot once it is written."""
+        """Take the built slots in chunk order: write (plain; a direct write is handed to a writer
+        thread first and the slot hashed beside it), append the frame (compressed) or hand the lines
+        on (parquet), hashing each; free each slot once it is written."""
         if direct is not None:
             direct_fd, writers, staging = direct
         pending, aligned = b"", 0
