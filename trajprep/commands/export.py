@@ -10,6 +10,7 @@ import click
 
 from labels import PROFILES
 from trajprep.commands.common import names, store_option
+from trajprep.corpus.chat import DEFAULT_FRAMING, FRAMINGS, read_system_prompt
 from trajprep.corpus.export import PLAIN_BYTES_PER_SECOND, ExportOptions, default_window, free_bytes, split_phases, variant_problems
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.writer import COMPRESSORS, FORMATS
@@ -28,7 +29,11 @@ from trajprep.store import TrackStore
 @click.option("--profile", type=click.Choice(list(PROFILES)), default="lmtraj", show_default=True, help="Pseudo-label thresholds of the multimodal files.")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes building chunks.")
 @click.option("--compress", type=click.Choice(list(COMPRESSORS)), default=None, help="Write .json.zst or .json.gz instead of .json.")
-@click.option("--format", "file_format", type=click.Choice(list(FORMATS)), default="json", show_default=True, help="json: JSON Lines (the paper's); parquet: typed columns, zstd inside (no --compress).")
+@click.option("--format", "file_format", type=click.Choice(list(FORMATS)), default="json", show_default=True,
+              help="json: JSON Lines (the paper's); parquet: typed columns, zstd inside (no --compress); messages / prompt-completion: chat records for TRL and other fine-tuning tools, <name>.<form>.json (docs/llm-finetuning.md).")
+@click.option("--chat-framing", type=click.Choice(list(FRAMINGS)), default=DEFAULT_FRAMING, show_default=True,
+              help="Chat forms: the user text is the question, a newline and the context (plain), or the paper's T5 prompt 'question: ... context: ... answer:' (t5).")
+@click.option("--system-prompt", default=None, metavar="TEXT|FILE", help="Chat forms: a first system turn with this text (or this file's; default: no system turn).")
 @click.option("--shards", type=click.IntRange(min=1), default=None, help="Write each file as this many shards, <name>-00000-of-0000N.json[.zst] (they concatenate to the file).")
 @click.option("--shard-size", default=None, help="Write each file in shards of about this size as written, e.g. 1GB, 500MB (instead of --shards).")
 @click.option("--whole-digest/--no-whole-digest", default=True, show_default=True, help="Record the sha256 of a sharded file's whole content (one sequential pass; off: each shard's only, so a cluster builds shards fully in parallel).")
@@ -55,6 +60,8 @@ def export(
     jobs: int,
     compress: str | None,
     file_format: str,
+    chat_framing: str,
+    system_prompt: str | None,
     shards: int | None,
     shard_size: str | None,
     whole_digest: bool,
@@ -73,8 +80,8 @@ def export(
 ) -> None:
     """Write the LMTraj question-answering corpus of a split: every variant of every fold and phase.
 
-    Files are <fold>-<phase>-8-12-<meter|pixel>[-multimodal][-nocontext].json, plus manifest.json and a
-    dataset card README.md. Finished files (same inputs and options in the manifest) are skipped.
+    Files are <fold>-<phase>-8-12-<meter|pixel>[-multimodal][-nocontext].json (chat forms:
+    .messages.json, .prompt-completion.json), plus manifest.json and a dataset card README.md. Finished files (same inputs and options in the manifest) are skipped.
     With --engine dask the shards are built on the workers of a Dask cluster (the same bytes), and
     --out may be an fsspec URL such as s3://bucket/prefix.
     """
@@ -102,6 +109,7 @@ def export(
         trainer_config=trainer_config, tokenizer_dir=tokenizer_dir, use_slow_tokenizer=use_slow_tokenizer,
         dry_run=dry_run, space_check=space_check, shards=shards, shard_bytes=None if shard_size is None else parse_size(shard_size),
         format=file_format, whole_digest=whole_digest, content_digest=content_digest,
+        chat_framing=chat_framing, system_prompt=None if system_prompt is None else read_system_prompt(system_prompt),
     )
     bar = StageProgress("export", unit="rec", mode="off" if dry_run else progress_mode(progress, quiet))
     t0 = time.perf_counter()
@@ -129,7 +137,7 @@ def export(
         click.echo(f"{r.name}: {r.records:,} records, {r.bytes / 1e6:,.1f} MB ({state})")
     total = sum(r.bytes for r in written)
     click.echo(f"{len(written)} written, {len(results) - len(written)} skipped, {total / 1e9:.2f} GB in {time.perf_counter() - t0:.1f} s -> {out}")
-    if trainer_config and not url:
+    if trainer_config and not url and options.chat is None:
         from trajprep.corpus.trainer_config import layout_problem
 
         problem = layout_problem(Path(out))

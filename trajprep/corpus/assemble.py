@@ -19,7 +19,9 @@ trajectory without the trailing ``, ``). A chunk of targets is built in four ste
 4. **Concatenation.** :class:`trajprep.corpus.kernel.PieceKernel` copies the pieces out in order.
 
 The result is exactly ``json.dumps(round_floats(record)) + "\\n"`` per record
-(:mod:`trajprep.corpus.reference`); the tests compare the two byte for byte.
+(:mod:`trajprep.corpus.reference`); the tests compare the two byte for byte. A chat record
+(``FileContext.chat``, :mod:`trajprep.corpus.chat`) is the same pieces in other constant text: its
+turn lists' JSON around the user text (the prompt in the form's framing) and the answer.
 """
 
 from __future__ import annotations
@@ -33,10 +35,12 @@ import numpy as np
 
 from trajprep import prompts
 from trajprep.arrays import unique_inverse, unique_sorted
+from trajprep.corpus import chat as chat_form
 from trajprep.corpus.augment import Augmentations, augmentations
+from trajprep.corpus.chat import ChatForm
 from trajprep.corpus.inputs import Coordinates, PhaseInput
 from trajprep.corpus.kernel import SLACK, PieceKernel, PiecePool, Pieces, PoolData
-from trajprep.corpus.layout import CONSTANT, RECORD, RECORD_FIELDS, TARGET, TEXT, TRAJECTORY, TargetValues, context_parts, target_values
+from trajprep.corpus.layout import CONSTANT, RECORD, TARGET, TEXT, TRAJECTORY, TURN_TEXT, TURNS, TargetValues, context_parts, record_fields, target_values
 from trajprep.corpus.numfmt import ByteColumn, NumberFormatter
 from trajprep.corpus.variants import Variant
 from trajprep.errors import TrajprepError
@@ -85,6 +89,7 @@ class FileContext:
     target_scene: np.ndarray    # (P,) scene of each target
     labels: Mapping[str, np.ndarray] | None  # label name -> (P,) codes (the coded tasks' labels)
     tasks: TaskRegistry = TASKS
+    chat: ChatForm | None = None  # chat records (turns) instead of the paper's observation / forecast
 
     @property
     def num_targets(self) -> int:
@@ -111,7 +116,8 @@ def _json_column(values: TargetValues, numbers: NumberFormatter) -> ByteColumn |
 
 
 def file_context(
-    phase: PhaseInput, variant: Variant, captions: Sequence[str] | None, labels: object | None, tasks: TaskRegistry = TASKS
+    phase: PhaseInput, variant: Variant, captions: Sequence[str] | None, labels: object | None, tasks: TaskRegistry = TASKS,
+    chat: ChatForm | None = None,
 ) -> FileContext:
     """Gather the arrays and per-target strings of one file (per target, not per record)."""
     w = phase.windows
@@ -146,6 +152,7 @@ def file_context(
         target_scene=scene,
         labels=label_arrays,
         tasks=tasks,
+        chat=chat,
     )
 
 
@@ -395,7 +402,7 @@ class ChunkAssembler:
 
 
 class _RecordPieces:
-    """3. The piece ids of one chunk's records, walking :data:`trajprep.corpus.layout.RECORD_FIELDS`
+    """3. The piece ids of one chunk's records, walking :func:`trajprep.corpus.layout.record_fields`
     (as the reference writer does).
 
     Row (target i, augmentation a) = ``pattern[a, c] + offset[i, block[c]]`` column by column
@@ -478,9 +485,10 @@ class _RecordPieces:
             self.trajectory(local[:, k], "obs_text", self.steps["obs"], self.coords.text, show)
             self.per_target(np.where(show, self.pool.add(_json_text(prompts.TRAJ_SUFFIX + hist_tail.format(obs_len=ctx.obs_len))), -1))
 
-    def prompt(self) -> None:
-        head, tail = prompts.QUESTION_ANSWER_TEMPLATE.split("{context}")
-        self.const(_json_text(head.format(question=self.task.question_text(pred_len=self.ctx.pred_len))))
+    def prompt(self, framing: str = "t5") -> None:
+        """The question and context in ``framing`` (the paper's ``observation``: t5)."""
+        head, tail = chat_form.user_frame(self.task.question_text(pred_len=self.ctx.pred_len), framing)
+        self.const(_json_text(head))
         for j, part in enumerate(context_parts(self.task, self.ctx.variant.context)):
             if j:
                 self.const(b" ")
@@ -490,7 +498,8 @@ class _RecordPieces:
                 self.per_target(self.captions)
             else:
                 self.histories()
-        self.const(_json_text(tail))
+        if tail:
+            self.const(_json_text(tail))
 
     def answer(self) -> None:
         task, ctx, u0, text = self.task, self.ctx, self.coords.local[:, 0], self.coords.text
@@ -514,8 +523,28 @@ class _RecordPieces:
                 raise TrajprepError(f"{task.name} label out of range ({codes.min()}..{codes.max()})")
             self.per_target(self.pool.add_bytes([_json_text(a) for a in answers]) + codes)
 
+    def turns(self, roles: Sequence[str]) -> None:
+        """A chat record's turn list: ``[{"role": ..., "content": ...}, ...]``."""
+        chat = self.ctx.chat
+        if chat is None:
+            raise TrajprepError("chat turns in a file without a chat form")
+        self.const(b"[")
+        for j, role in enumerate(roles):
+            self.const((b", " if j else b"") + b'{"role": ' + json.dumps(role).encode() + b', "content": "')
+            source = TURN_TEXT[role]
+            if source == "system":
+                if chat.system_prompt is None:
+                    raise TrajprepError("a system turn without a system prompt")
+                self.const(_json_text(chat.system_prompt))
+            elif source == "user":
+                self.prompt(chat.framing)
+            else:
+                self.answer()
+            self.const(b'"}')
+        self.const(b"]")
+
     def build(self) -> Pieces:
-        for i, entry in enumerate(RECORD_FIELDS):
+        for i, entry in enumerate(record_fields(self.ctx.chat)):
             self.const((b'{"' if i == 0 else b', "') + entry.key.encode() + b'": ')
             if entry.kind == RECORD:
                 n = np.arange(self.start * self.A, self.stop * self.A) if self.task.augmented else np.arange(self.start, self.stop)
@@ -533,6 +562,8 @@ class _RecordPieces:
                 self.const(b'"')
                 self.prompt() if entry.source == "prompt" else self.answer()
                 self.const(b'"')
+            elif entry.kind == TURNS:
+                self.turns(entry.roles)
             else:
                 raise TrajprepError(f"record field {entry.key}: unknown kind {entry.kind!r}")
         self.const(b"}\n")

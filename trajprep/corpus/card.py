@@ -6,13 +6,16 @@ subset and the phases as its splits: ``datasets.load_dataset(DIR, "eth-meter-mul
 Every file is also a config of its own, named after the file, whose one split is named after its
 phase (``load_dataset(DIR, "eth-test-8-12-meter-multimodal")["test"]``); ``load_dataset("json",
 data_files=DIR/<file>)`` still reads a file alone, and the paper's trainer keeps reading the files
-by name.
+by name. A chat file (``export --format messages`` / ``prompt-completion``,
+``<name>.messages.json``) is in configs of its own, its form appended to the name
+(``eth-meter-multimodal-messages``, ``eth-test-8-12-meter-multimodal-messages``).
 """
 
 from __future__ import annotations
 
 import json
 
+from trajprep.corpus.chat import CHAT_FORMATS
 from trajprep.tasks import TASKS
 
 # the Hugging Face split names of the corpus phases
@@ -28,9 +31,15 @@ def _size(n: int) -> str:
 
 
 def _config_name(file: str) -> str:
+    """The file's name without its storage extension; a chat form's ``.<form>`` becomes ``-<form>``
+    (a config name of its own; the same length, so :func:`_kind` still cuts after it)."""
     for suffix in (".gz", ".zst"):
         file = file.removesuffix(suffix)
-    return file.removesuffix(".json").removesuffix(".parquet")
+    file = file.removesuffix(".json").removesuffix(".parquet")
+    for form in CHAT_FORMATS:
+        if file.endswith("." + form):
+            return file[: -len(form) - 1] + "-" + form
+    return file
 
 
 def _data_files(name: str, entry: dict) -> list[str]:
@@ -137,6 +146,27 @@ def dataset_card(manifest: dict) -> str:
         "with one split named after its phase; `load_dataset(\"json\", data_files=FILE)` (or `\"parquet\"`)",
         "reads a file alone, and the paper's trainer reads the files by name.",
         "",
+    ]
+    chat_files = {name: e for name, e in files.items() if e.get("format") in CHAT_FORMATS}
+    if chat_files:
+        lines += [
+            "Chat configurations (`…-messages`, `…-prompt-completion`; `trajprep export --format messages`",
+            "or `prompt-completion`) hold the same records for chat fine-tuning (TRL's `SFTTrainer` and",
+            "tools that read its formats): the metadata keys above (`id` … `pred_traj`), then `messages`",
+            "(`[system?, user, assistant]`) or `prompt` (`[system?, user]`) and `completion` (`[assistant]`),",
+            "each turn `{\"role\", \"content\"}`. The assistant's content is the `forecast` text exactly; the",
+            "user's is the question, a newline and the context (framing `plain`), or the `observation` text",
+            "exactly (framing `t5`).",
+            "",
+            "| chat file | form | framing | system prompt |",
+            "|---|---|---|---|",
+        ]
+        for name, e in chat_files.items():
+            system = e.get("system_prompt")
+            shown = "none" if system is None else f"sha256 `{str(e.get('system_prompt_sha256'))[:16]}…` ({len(system)} characters)"
+            lines.append(f"| `{name}` | {e['format']} | {e.get('framing', 'plain')} | {shown} |")
+        lines.append("")
+    lines += [
         "| configuration | split | phase | file | records | scenes |",
         "|---|---|---|---|---:|---|",
     ]

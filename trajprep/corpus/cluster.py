@@ -66,6 +66,7 @@ from types import TracebackType
 from typing import IO, TYPE_CHECKING, Any, ContextManager
 
 from trajprep.corpus.assemble import FileContext, file_context
+from trajprep.corpus.chat import ChatForm
 from trajprep.corpus.export import (
     MANIFEST,
     RECORD_BYTES_BOUND,
@@ -81,6 +82,7 @@ from trajprep.corpus.export import (
     versions,
     wants_whole_digest,
     whole_content_sha256,
+    chat_entry,
 )
 from trajprep.corpus.inputs import load_phase
 from trajprep.corpus.shards import shard_name, shard_segments
@@ -295,6 +297,7 @@ class PhaseJob:
     tasks: TaskRegistry
     captions: tuple[str, ...] | None
     token: str                      # hash of all of the above and of the store's inputs: the cache key
+    chat: ChatForm | None = None    # chat records (not in the token: a phase's cached arrays serve every form)
 
 
 @dataclass(frozen=True)
@@ -334,7 +337,7 @@ class _PhaseEntry:
     lock: threading.Lock
     phase: Any = None               # PhaseInput
     labels: Any = None
-    contexts: dict[str, FileContext] = field(default_factory=dict)
+    contexts: dict[tuple[str, ChatForm | None], FileContext] = field(default_factory=dict)  # (variant, chat form)
 
 
 @dataclass
@@ -390,7 +393,8 @@ def _context(job: PhaseJob, variant: Variant) -> FileContext:
                 raise ExportError(f"{job.fold} {job.phase}: no window has {job.window.min_peds} pedestrians present for {job.window.seq_len} steps")
             entry.phase = phase
             cache.loads += 1
-        if variant.name not in entry.contexts:
+        key = (variant.name, job.chat)
+        if key not in entry.contexts:
             labels = None
             if variant.multimodal:
                 if entry.labels is None:
@@ -399,8 +403,8 @@ def _context(job: PhaseJob, variant: Variant) -> FileContext:
                     entry.labels = compute_labels(entry.phase.windows, entry.phase.prompts, job.profile, job.tasks.labelers)
                 labels = entry.labels
             captions = list(job.captions) if job.captions is not None else None
-            entry.contexts[variant.name] = file_context(entry.phase, variant, captions, labels, job.tasks)
-        return entry.contexts[variant.name]
+            entry.contexts[key] = file_context(entry.phase, variant, captions, labels, job.tasks, job.chat)
+        return entry.contexts[key]
 
 
 @contextlib.contextmanager
@@ -850,7 +854,7 @@ class DaskExporter(Exporter):
             self._verifier = verifier
             try:
                 results = self._export_phases(phases, progress)
-                if self.options.trainer_config:
+                if self.options.trainer_config and self.options.chat is None:
                     self.notes.append("no trainer config (lmtraj-config-*.json) for a URL output: the paper's trainer reads local files")
                 self._write_manifest()
             finally:
@@ -892,7 +896,7 @@ class DaskExporter(Exporter):
             "store": store, "inputs": self._store_inputs(spec.parts), "parts": [p.describe() for p in spec.parts], "train": spec.train,
             "window": asdict(o.window), "profile": o.profile, "tasks": o.tasks.describe(), "captions": captions,
         }, sort_keys=True, default=str).encode()).hexdigest()
-        return PhaseJob(store, spec.fold, spec.phase, spec.train, tuple(spec.parts), o.window, o.profile, o.tasks, captions, token)
+        return PhaseJob(store, spec.fold, spec.phase, spec.train, tuple(spec.parts), o.window, o.profile, o.tasks, captions, token, o.chat)
 
     def _export_phase(self, spec: PhaseSpec, progress: Progress) -> list[FileResult]:
         """One fold and phase: finished files skipped (as the local engine), the others on the cluster."""
@@ -1018,6 +1022,7 @@ class DaskExporter(Exporter):
             "content_sha256": whole,
             "parts": [p.describe() for p in spec.parts],
             "key": f.key,
+            **chat_entry(o),
         }
         if f.sharded:
             self.manifest["files"][f.name]["shards"] = [

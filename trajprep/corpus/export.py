@@ -30,6 +30,7 @@ import numpy as np
 from trajprep import __version__
 from trajprep.corpus.assemble import DeferredLabels, FileContext, file_context
 from trajprep.corpus.card import dataset_card
+from trajprep.corpus.chat import CHAT_FORMATS, DEFAULT_FRAMING, ChatForm
 from trajprep.corpus.inputs import SceneInfo, load_phase, store_captions
 from trajprep.corpus.kernel import compile_in_background
 from trajprep.corpus.variants import VARIANTS, Variant
@@ -102,7 +103,9 @@ class ExportOptions:
     # a fixed count, or as many as keep each shard near shard_bytes (as written, compressed or not).
     shards: int | None = None
     shard_bytes: int | None = None
-    format: str = "json"           # or "parquet": typed columns (trajprep.corpus.parquet)
+    format: str = "json"           # or "parquet": typed columns (trajprep.corpus.parquet); or a chat form (trajprep.corpus.chat)
+    chat_framing: str = DEFAULT_FRAMING   # the chat forms' user text: plain or t5 (trajprep.corpus.chat)
+    system_prompt: str | None = None      # the chat forms' system turn (none without)
     # The sha256 of a sharded file's whole content (= the single file's): one pass over every byte in
     # order, which no worker can share — off, a cluster's shards are built fully in parallel and the
     # manifest keeps each shard's content sha256 only (content_sha256 of a file in 2+ shards: null).
@@ -122,7 +125,27 @@ class ExportOptions:
             raise ExportError("choose --shards or --shard-size, not both")
         if (self.shards is not None and self.shards < 1) or (self.shard_bytes is not None and self.shard_bytes < 1):
             raise ExportError("shards and shard size must be positive")
+        if self.format in CHAT_FORMATS:
+            self.chat  # noqa: B018  (checks the framing and the system prompt)
+        elif self.chat_framing != DEFAULT_FRAMING or self.system_prompt is not None:
+            raise ExportError("--chat-framing and --system-prompt apply to --format messages or prompt-completion")
+
+    @property
+    def chat(self) -> ChatForm | None:
+        """The chat form of the files (None: the paper's records)."""
+        return ChatForm(self.format, self.chat_framing, self.system_prompt) if self.format in CHAT_FORMATS else None
+
     space_check: bool = True       # refuse before writing when the filesystem lacks the room
+
+
+def chat_entry(options: ExportOptions) -> dict[str, object]:
+    """The manifest entry's keys of a chat file (``framing``, ``system_prompt`` and its sha256; the
+    form is its ``format``), so a reader rebuilds its :class:`ChatForm`
+    (:func:`trajprep.corpus.chat.chat_form_of`); nothing for the paper's files. One rule for both engines."""
+    if options.chat is None:
+        return {}
+    described = options.chat.describe()
+    return {k: described[k] for k in ("framing", "system_prompt", "system_prompt_sha256")}
 
 
 def whole_content_sha256(piece_digests: Sequence[str], running: "hashlib._Hash | None") -> str | None:
@@ -343,6 +366,8 @@ class Exporter:
                 "compress": compressed_layout(self.options.compress),
                 "shards": [self.options.shards, self.options.shard_bytes],
                 "file_format": self.options.format,
+                # (only for chat files: the paper's files keep their keys)
+                **({"chat": self.options.chat.describe()} if self.options.chat is not None else {}),
             }
         )
 
@@ -400,7 +425,7 @@ class Exporter:
             self._verifier = verifier
             try:
                 results = self._export_phases(phases, progress)
-                if self.options.trainer_config:
+                if self.options.trainer_config and self.options.chat is None:  # (the paper's trainer reads the paper's records)
                     self._write_trainer_configs()
                 self._write_manifest()
             finally:
@@ -492,7 +517,7 @@ class Exporter:
                     labels = DeferredLabels(future, [name for name, _ in labelers])
                 else:
                     labels = compute_labels(phase.windows, phase.prompts, self.options.profile, labelers)
-            contexts = {v.name: file_context(phase, v, caption_texts, labels, self.options.tasks) for v in todo}
+            contexts = {v.name: file_context(phase, v, caption_texts, labels, self.options.tasks, self.options.chat) for v in todo}
             records = {v: sum(contexts[v.name].records_per_target(k) for k in contexts[v.name].task_names) * contexts[v.name].num_targets for v in todo}
             roomy = not self.options.dry_run and sum(records.values()) * RECORD_BYTES_BOUND < free_bytes(self.out)
             needed = self.options.dry_run or (self.options.space_check and not roomy)
@@ -505,7 +530,7 @@ class Exporter:
             runner = make_runner(contexts, jobs)
             plans = {v: self._plan(v, contexts[v.name]) for v in todo}
             if needed:
-                if isinstance(runner, PoolRunner) and self.options.format == "json":
+                if isinstance(runner, PoolRunner) and self.options.format != "parquet":
                     # the workers build the first file's first chunks (in memory) while the sizes are estimated here
                     runner.start(plans[todo[0]][0], self.options.compress)
                 self._check_space({names[v]: estimate_bytes(contexts[v.name], self.options.compress) for v in todo})
@@ -582,6 +607,7 @@ class Exporter:
             "content_sha256": whole_content_sha256([st.content_sha256 for _, _, st in written], whole),
             "parts": [p.describe() for p in spec.parts],
             "key": key,
+            **chat_entry(self.options),
         }
         if sharded:
             self.manifest["files"][name]["shards"] = [
@@ -617,6 +643,7 @@ class Exporter:
                 "window": asdict(self.options.window),
                 "variants": [v.name for v in self.options.variants],
                 "tasks": list(self.options.tasks.names),
+                **({"chat": self.options.chat.describe()} if self.options.chat is not None else {}),
             },
             "versions": versions(),
             "files": files,

@@ -31,6 +31,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from trajprep.corpus.chat import ChatForm
 from trajprep.corpus.stream import CorpusStream
 from trajprep.corpus.variants import Variant
 from trajprep.splits import SplitPart
@@ -49,28 +50,28 @@ WORKER_CHUNK_BYTES = 4 << 20
 
 def _worker_stream(
     store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry, augment: str, seed: int, epoch: int = 0,
-    parts: tuple[SplitPart, ...] | None = None,
+    parts: tuple[SplitPart, ...] | None = None, chat: ChatForm | None = None,
 ) -> CorpusStream:
     return CorpusStream(
         TrackStore.open(Path(store)), split, fold, phase, Variant.parse(variant), profile=profile, tasks=tasks, augment=augment, seed=seed, epoch=epoch,
-        chunk_bytes=WORKER_CHUNK_BYTES, parts=parts,
+        chunk_bytes=WORKER_CHUNK_BYTES, parts=parts, chat=chat,
     )
 
 
 def _shard_records(
     shards: list[tuple[int, int]], store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry,
-    augment: str = "all", seed: int = 0, epoch: int = 0, parts: tuple[SplitPart, ...] | None = None,
+    augment: str = "all", seed: int = 0, epoch: int = 0, parts: tuple[SplitPart, ...] | None = None, chat: ChatForm | None = None,
 ) -> Iterator[dict]:
-    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch, parts)
+    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch, parts, chat)
     for shard in shards:
         yield from stream.records(tuple(shard))  # type: ignore[arg-type]
 
 
 def _shard_tables(
     shards: list[tuple[int, int]], store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry,
-    augment: str = "all", seed: int = 0, epoch: int = 0, parts: tuple[SplitPart, ...] | None = None,
+    augment: str = "all", seed: int = 0, epoch: int = 0, parts: tuple[SplitPart, ...] | None = None, chat: ChatForm | None = None,
 ) -> Iterator[tuple[str, "pa.Table"]]:
-    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch, parts)
+    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch, parts, chat)
     for shard in shards:
         for k, table in enumerate(stream.tables(tuple(shard))):  # type: ignore[arg-type]
             yield f"{shard[0]}-{k}", table
@@ -91,6 +92,7 @@ def hf_iterable_dataset(
     epoch: int = 0,
     arrow: bool = False,
     parts: tuple[SplitPart, ...] | None = None,
+    chat: ChatForm | None = None,
 ) -> "datasets.IterableDataset":
     """The records of ``<fold>-<phase>-8-12-<variant>.json`` as a ``datasets.IterableDataset``.
 
@@ -100,7 +102,9 @@ def hf_iterable_dataset(
     draws epoch e's augmentations (:mod:`trajprep.corpus.hf_shards`); the Hugging Face Trainer calls it.
     ``arrow=True``: Arrow-backed, with the parquet export's features (see the module docstring) — for
     table formats and batches across a DataLoader. ``parts``: explicit split parts instead of the
-    split's (as :class:`~trajprep.corpus.stream.CorpusStream`).
+    split's (as :class:`~trajprep.corpus.stream.CorpusStream`). ``chat``: the chat records of
+    ``export --format messages`` / ``prompt-completion`` (:class:`~trajprep.corpus.chat.ChatForm`),
+    with their turn columns declared, so a trainer sees the columns before the first record.
 
     >>> ds = hf_iterable_dataset("out/store", "leave-one-out", "eth", "test", "meter")   # doctest: +SKIP
     >>> ds.n_shards, next(iter(ds))["type"]                                                 # doctest: +SKIP
@@ -111,14 +115,14 @@ def hf_iterable_dataset(
     from trajprep.corpus.hf_shards import StreamShards
 
     open_stream = partial(
-        _worker_stream, str(store), split, fold, phase, variant, profile, tasks, augment, seed, parts=None if parts is None else tuple(parts),
+        _worker_stream, str(store), split, fold, phase, variant, profile, tasks, augment, seed, parts=None if parts is None else tuple(parts), chat=chat,
     )
     shards = StreamShards(open_stream, [(i, n_shards) for i in range(n_shards)], epoch, arrow=arrow)
-    if not arrow:
+    if not arrow and chat is None:
         return datasets.IterableDataset(shards, info=datasets.DatasetInfo(), split=datasets.Split.TRAIN)
     from trajprep.corpus.parquet import record_schema
 
-    features = datasets.Features.from_arrow_schema(record_schema(Variant.parse(variant).units))
+    features = datasets.Features.from_arrow_schema(record_schema(Variant.parse(variant).units, chat))
     return datasets.IterableDataset(shards, info=datasets.DatasetInfo(features=features), split=datasets.Split.TRAIN)
 
 
@@ -155,6 +159,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         seed: int = 0,
         tables: bool = False,
         parts: tuple[SplitPart, ...] | None = None,
+        chat: ChatForm | None = None,
     ) -> None:
         super().__init__()
         if not 0 <= rank < world_size:
@@ -164,6 +169,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         self.augment, self.seed, self.epoch = augment, seed, 0
         self.tables = tables
         self.parts = None if parts is None else tuple(parts)
+        self.chat = chat
 
     def set_epoch(self, epoch: int) -> None:
         """Call before each epoch (as with ``DistributedSampler``): ``augment="sample"`` draws anew."""
@@ -180,7 +186,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         worker, count = (0, 1) if info is None else (info.id, info.num_workers)
         shards = self.shards(worker, count)
         if self.tables:
-            for _, table in _shard_tables(shards, *self.args, self.augment, self.seed, self.epoch, self.parts):
+            for _, table in _shard_tables(shards, *self.args, self.augment, self.seed, self.epoch, self.parts, self.chat):
                 yield table
         else:
-            yield from _shard_records(shards, *self.args, self.augment, self.seed, self.epoch, self.parts)
+            yield from _shard_records(shards, *self.args, self.augment, self.seed, self.epoch, self.parts, self.chat)

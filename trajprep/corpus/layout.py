@@ -7,13 +7,22 @@ value comes from:
 - ``constant``: the same for every record of a task type (``type``: the task's name);
 - ``target``: one value per target, from :func:`target_values` (scene, frame, ...);
 - ``trajectory``: the target's observed (``obs``) or future (``pred``) points as JSON arrays;
-- ``text``: the prompt (question, context, ``answer:``) or the answer, as JSON strings.
+- ``text``: the prompt (question, context, ``answer:``) or the answer, as JSON strings;
+- ``turns``: a chat record's list of turns ``{"role": ..., "content": ...}`` (:mod:`trajprep.corpus.chat`),
+  whose contents are texts: the system prompt (a constant), the user text (the prompt in the form's
+  framing) and the answer.
+
+A chat record (:func:`record_fields` of a :class:`~trajprep.corpus.chat.ChatForm`) has the
+:data:`METADATA_FIELDS` and then its turn lists instead of the two texts.
 
 The prompt's context is :func:`context_parts`: the histories of the prompt set and the scene caption,
 in the order the task puts them (``Task.caption_first``), joined by single spaces.
 
 >>> [f.key for f in RECORD_FIELDS][:3]
 ['id', 'type', 'scene']
+>>> from trajprep.corpus.chat import ChatForm
+>>> [f.key for f in record_fields(ChatForm("prompt-completion"))][-3:]
+['pred_traj', 'prompt', 'completion']
 >>> from trajprep.tasks import TASKS
 >>> context_parts(TASKS["forecast"], context=False), context_parts(TASKS["group"], context=False)
 (('histories',), ('caption', 'histories'))
@@ -25,20 +34,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from trajprep.corpus.chat import ChatForm
 from trajprep.corpus.inputs import PhaseInput
 from trajprep.tasks import Task
 
-RECORD, CONSTANT, TARGET, TRAJECTORY, TEXT = "record", "constant", "target", "trajectory", "text"
+RECORD, CONSTANT, TARGET, TRAJECTORY, TEXT, TURNS = "record", "constant", "target", "trajectory", "text", "turns"
 
 
 @dataclass(frozen=True)
 class Field:
     key: str     # the JSON key
-    kind: str    # record, constant, target, trajectory or text
+    kind: str    # record, constant, target, trajectory, text or turns
     source: str  # which value of its kind (the key for target fields)
+    roles: tuple[str, ...] = ()  # turns: the roles of the list's turns, in order
 
 
-RECORD_FIELDS: tuple[Field, ...] = (
+# the text source of each chat role's content
+TURN_TEXT: dict[str, str] = {"system": "system", "user": "user", "assistant": "answer"}
+
+METADATA_FIELDS: tuple[Field, ...] = (
     Field("id", RECORD, "id"),
     Field("type", CONSTANT, "type"),
     Field("scene", TARGET, "scene"),
@@ -48,11 +62,21 @@ RECORD_FIELDS: tuple[Field, ...] = (
     Field("non_linear_ped", TARGET, "non_linear_ped"),
     Field("obs_traj", TRAJECTORY, "obs"),
     Field("pred_traj", TRAJECTORY, "pred"),
+)
+
+RECORD_FIELDS: tuple[Field, ...] = METADATA_FIELDS + (
     Field("observation", TEXT, "prompt"),
     Field("forecast", TEXT, "answer"),          # the paper's name for the answer, whatever the task
 )
 
 RECORD_KEYS: tuple[str, ...] = tuple(f.key for f in RECORD_FIELDS)
+
+
+def record_fields(chat: ChatForm | None = None) -> tuple[Field, ...]:
+    """The fields of a record: the paper's (:data:`RECORD_FIELDS`), or a chat form's."""
+    if chat is None:
+        return RECORD_FIELDS
+    return METADATA_FIELDS + tuple(Field(key, TURNS, "chat", roles) for key, roles in chat.turns)
 
 
 @dataclass(frozen=True)

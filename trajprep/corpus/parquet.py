@@ -21,7 +21,8 @@ from types import TracebackType
 
 import pyarrow as pa
 
-from trajprep.corpus.layout import RECORD_KEYS
+from trajprep.corpus.chat import ChatForm
+from trajprep.corpus.layout import TURNS, record_fields
 from trajprep.corpus.writer import ExportError, FileStats
 from trajprep.outputs import OutputDir
 
@@ -32,17 +33,23 @@ PARQUET_COMPRESSION_LEVEL = 3
 ROW_GROUP_BYTES = 16 << 20
 
 
-def record_schema(units: str) -> pa.Schema:
-    """The columns of a corpus file's records in ``units`` (``meter`` or ``pixel``)."""
+# a chat record's turn list (trajprep.corpus.chat)
+TURNS_TYPE = pa.list_(pa.struct([("role", pa.string()), ("content", pa.string())]))
+
+
+def record_schema(units: str, chat: ChatForm | None = None) -> pa.Schema:
+    """The columns of a corpus file's records in ``units`` (``meter`` or ``pixel``); a chat form's
+    records have lists of ``{role, content}`` structs instead of the two texts."""
     coordinate = pa.float64() if units == "meter" else pa.int64()
     types = {
         "id": pa.int64(), "type": pa.string(), "scene": pa.string(), "frame": pa.int64(), "n_ped": pa.int64(),
         "ped_id": pa.int64(), "non_linear_ped": pa.bool_(), "obs_traj": pa.list_(pa.list_(coordinate)),
         "pred_traj": pa.list_(pa.list_(coordinate)), "observation": pa.string(), "forecast": pa.string(),
     }
-    if set(types) != set(RECORD_KEYS):
+    fields = record_fields(chat)
+    if any(f.kind != TURNS and f.key not in types for f in fields):
         raise ExportError("the parquet schema does not match the record layout")
-    return pa.schema([(key, types[key]) for key in RECORD_KEYS])
+    return pa.schema([(f.key, TURNS_TYPE if f.kind == TURNS else types[f.key]) for f in fields])
 
 
 def json_lines_table(lines: bytes | bytearray | memoryview, schema: pa.Schema, block_bytes: int = 1 << 20, threads: bool = True) -> pa.Table:

@@ -13,9 +13,11 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 
 from trajprep import prompts
+from trajprep.corpus import chat as chat_form
 from trajprep.corpus.augment import Augmentations, augmentations
+from trajprep.corpus.chat import ChatForm
 from trajprep.corpus.inputs import PhaseInput
-from trajprep.corpus.layout import RECORD_FIELDS, RECORD_KEYS, TARGET, context_parts, target_values
+from trajprep.corpus.layout import RECORD_KEYS, TARGET, TURN_TEXT, TURNS, context_parts, record_fields, target_values
 from trajprep.corpus.variants import Variant
 from trajprep.tasks import TASKS, TaskRegistry
 
@@ -48,10 +50,12 @@ def augment(obs: np.ndarray, pred: np.ndarray, a: int, aug: Augmentations, centr
 
 
 def reference_records(
-    phase: PhaseInput, variant: Variant, captions: Sequence[str] | None, labels: object | None = None, tasks: TaskRegistry = TASKS
+    phase: PhaseInput, variant: Variant, captions: Sequence[str] | None, labels: object | None = None, tasks: TaskRegistry = TASKS,
+    chat: ChatForm | None = None,
 ) -> Iterator[dict]:
     """Every record of one file, in file order (all records of each task type in turn), walking
-    :data:`trajprep.corpus.layout.RECORD_FIELDS`."""
+    :func:`trajprep.corpus.layout.record_fields` (the paper's record, or ``chat``'s)."""
+    fields = record_fields(chat)
     w = phase.windows
     coords = phase.coordinates(variant.units)
     obs_len, pred_len = w.obs_len, w.pred_len
@@ -78,21 +82,34 @@ def reference_records(
                     answer = task.answer_text(int(labels[task.label][p]), pred_len=pred_len)  # type: ignore[index]
                 else:
                     answer = task.answer_text(prompts.traj_text(f[0], units) if task.answer_kind == "trajectory" else prompts.point_text(f[0, -1], units), pred_len=pred_len)
+                question, context = task.question_text(pred_len=pred_len), " ".join(texts[k] for k in parts)  # type: ignore[misc]
                 values = {
                     "id": count,
                     "type": kind,
                     "obs": o[0].tolist(),
                     "pred": f[0].tolist(),
-                    "prompt": prompts.question_prompt(task.question_text(pred_len=pred_len), " ".join(texts[k] for k in parts)),  # type: ignore[misc]
+                    "prompt": prompts.question_prompt(question, context),
                     "answer": answer,
                 }
-                yield {field.key: columns[field.source].value(p) if field.kind == TARGET else values[field.source] for field in RECORD_FIELDS}
+                if chat is not None:
+                    values["user"] = chat_form.user_text(question, context, chat.framing)
+                    values["system"] = chat.system_prompt
+                record = {}
+                for field in fields:
+                    if field.kind == TARGET:
+                        record[field.key] = columns[field.source].value(p)
+                    elif field.kind == TURNS:
+                        record[field.key] = [{"role": role, "content": values[TURN_TEXT[role]]} for role in field.roles]
+                    else:
+                        record[field.key] = values[field.source]
+                yield record
                 count += 1
 
 
 def reference_lines(
-    phase: PhaseInput, variant: Variant, captions: Sequence[str] | None, labels: object | None = None, tasks: TaskRegistry = TASKS
+    phase: PhaseInput, variant: Variant, captions: Sequence[str] | None, labels: object | None = None, tasks: TaskRegistry = TASKS,
+    chat: ChatForm | None = None,
 ) -> Iterator[str]:
     """The file's lines: ``json.dumps(round_floats(record)) + "\\n"``."""
-    for record in reference_records(phase, variant, captions, labels, tasks):
+    for record in reference_records(phase, variant, captions, labels, tasks, chat):
         yield json.dumps(round_floats(record)) + "\n"

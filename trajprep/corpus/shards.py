@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from trajprep.corpus.chat import CHAT_FORMATS
 from trajprep.errors import TrajprepError
 
 
@@ -49,8 +50,13 @@ def shard_name(name: str, index: int, count: int) -> str:
 
     >>> shard_name("eth-train-8-12-meter.json.zst", 3, 42)
     'eth-train-8-12-meter-00003-of-00042.json.zst'
+
+    A chat file's form stays before the extension, as in its whole file's name:
+
+    >>> shard_name("eth-train-8-12-meter.messages.json", 3, 42)
+    'eth-train-8-12-meter-00003-of-00042.messages.json'
     """
-    for extension in (".json", ".parquet"):
+    for extension in (*(f".{form}.json" for form in CHAT_FORMATS), ".json", ".parquet"):
         stem, dot, suffix = name.partition(extension)
         if dot:
             return f"{stem}-{index:05d}-of-{count:05d}{dot}{suffix}"

@@ -30,10 +30,11 @@ import numpy as np
 
 from trajprep.corpus.assemble import ChunkAssembler, FileContext, file_context
 from trajprep.corpus.augment import sampled_augmentations
+from trajprep.corpus.chat import ChatForm
 from trajprep.corpus.inputs import SceneInfo, load_phase, store_captions
 from trajprep.corpus.variants import Variant
 from trajprep.corpus.shards import shard_segments
-from trajprep.corpus.writer import CHUNK_BYTES, RECORD_BYTES_ESTIMATE
+from trajprep.corpus.writer import CHUNK_BYTES, RECORD_BYTES_ESTIMATE, output_name
 from trajprep.errors import TrajprepError
 from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
@@ -52,7 +53,8 @@ class StreamError(TrajprepError):
 
 @dataclass
 class CorpusStream:
-    """The records of ``<fold>-<phase>-8-12-<variant>.json`` (see the module docstring)."""
+    """The records of ``<fold>-<phase>-8-12-<variant>.json``, or with ``chat`` of its chat form's
+    ``<...>.<form>.json`` (see the module docstring)."""
 
     store: TrackStore
     split: str
@@ -69,6 +71,7 @@ class CorpusStream:
     augment: str = "all"
     seed: int = 0
     epoch: int = 0
+    chat: ChatForm | None = None  # chat records (trajprep.corpus.chat), as export --format messages / prompt-completion
     _ctx: FileContext | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -103,12 +106,13 @@ class CorpusStream:
             if self.variant.multimodal or self.variant.context:
                 captions = store_captions(self.store, [SceneInfo(p.dataset, p.scene, p.subset, None, None) for p in spec.parts])
             labels = compute_labels(phase.windows, phase.prompts, self.profile, self.tasks.labelers) if self.variant.multimodal else None
-            self._ctx = file_context(phase, self.variant, captions, labels, self.tasks)
+            self._ctx = file_context(phase, self.variant, captions, labels, self.tasks, self.chat)
         return self._ctx
 
     @property
     def filename(self) -> str:
-        return self.variant.filename(self.fold, self.phase, self.window.obs_len, self.window.pred_len)
+        name = self.variant.filename(self.fold, self.phase, self.window.obs_len, self.window.pred_len)
+        return name if self.chat is None else output_name(name, None, self.chat.format)
 
     def blocks(self) -> list[tuple[str, int, int]]:
         """(task type, records per target, targets) of each block of the file, in file order."""
@@ -155,6 +159,6 @@ class CorpusStream:
         in columns a process can hand to another without rebuilding Python objects."""
         from trajprep.corpus.parquet import json_lines_table, record_schema
 
-        schema = record_schema(self.variant.units)
+        schema = record_schema(self.variant.units, self.chat)
         for block in self.chunks(shard):
             yield json_lines_table(block, schema, threads=threads)

@@ -38,6 +38,7 @@ from types import TracebackType
 import numpy as np
 
 from trajprep.corpus.assemble import ChunkAssembler, FileContext
+from trajprep.corpus.chat import CHAT_FORMATS, chat_filename
 from trajprep.errors import TrajprepError
 from trajprep.outputs import OutputDir
 
@@ -713,11 +714,16 @@ def make_runner(contexts: dict[str, FileContext], jobs: int) -> Runner:
     return InlineRunner(contexts) if jobs == 1 else PoolRunner(contexts, jobs)
 
 
-FORMATS: tuple[str, ...] = ("json", "parquet")
+# json: the paper's records; parquet: the same in typed columns; messages / prompt-completion: chat
+# records in JSON Lines (trajprep.corpus.chat)
+FORMATS: tuple[str, ...] = ("json", "parquet", *CHAT_FORMATS)
 
 
 def output_name(name: str, compress: str | None, format: str = "json") -> str:
-    """The file a variant's ``<...>.json`` name is written as: ``.json[.zst|.gz]`` or ``.parquet``."""
+    """The file a variant's ``<...>.json`` name is written as: ``.json[.zst|.gz]``, ``.parquet``, or
+    a chat form's ``.<form>.json[.zst|.gz]`` (beside the paper's files without clashing)."""
     if format == "parquet":
         return name.removesuffix(".json") + ".parquet"
+    if format in CHAT_FORMATS:
+        name = chat_filename(name, format)
     return name + (COMPRESSORS[compress] if compress else "")
