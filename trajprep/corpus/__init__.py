@@ -8,11 +8,12 @@
   the same bytes without record objects (vectorised formatting, piece pools, one compiled loop);
 - :mod:`trajprep.corpus.writer` — chunks, worker processes, atomic hashed/compressed files;
 - :mod:`trajprep.corpus.layout` — the record's fields, described once (walked by assembler and reference);
+- :mod:`trajprep.corpus.chat` — the chat form of a record (``export --format messages`` / ``prompt-completion``);
 - :mod:`trajprep.corpus.export` — folds x phases x variants, manifest, resume, dataset card;
 - :mod:`trajprep.corpus.shards`, :mod:`~trajprep.corpus.parquet` — shard cuts and names, typed parquet files;
 - :mod:`trajprep.corpus.cluster` — the same export as one task per shard on a Dask cluster (``--engine dask``);
 - :mod:`trajprep.corpus.stream`, :mod:`~trajprep.corpus.iterable` — the records generated on the fly,
   whole or per shard, and Hugging Face / torch datasets over them.
 
-See ``docs/export.md`` and ``docs/streaming.md``.
+See ``docs/export.md``, ``docs/streaming.md`` and ``docs/llm-finetuning.md``.
 """

@@ -27,6 +27,12 @@ array([[1. , 2.5],
 3
 >>> parse_neighbour("Pedestrian 0 will walk alone.", "group")
 0
+
+A record of any form (the paper's ``forecast``, a chat record's assistant turn) parses by its type:
+
+>>> parse_record_answer({"type": "direction", "messages": [{"role": "user", "content": "..."},
+...                      {"role": "assistant", "content": "Pedestrian 0 will move left."}]})
+2
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ import string
 import numpy as np
 
 from trajprep import prompts
+from trajprep.corpus.chat import assistant_content
 from trajprep.errors import TrajprepError
 from trajprep.tasks import CHOICE, MAX_NEIGHBOUR, NEIGHBOUR, POINT, TARGET, TASKS, TRAJECTORY, Task, TaskRegistry
 from trajprep.geometry import apply_homography
@@ -301,3 +308,11 @@ def parse_answer(
     if task.answer_kind == CHOICE:
         return parse_choice(text, task)
     return parse_neighbour(text, kind, tasks)
+
+
+def parse_record_answer(
+    record: dict, *, homography: np.ndarray | None = None, frames: int = PRED_LEN, tasks: TaskRegistry = TASKS
+) -> np.ndarray | int:
+    """Parse a corpus record's answer by its ``type``: the ``forecast`` of the paper's records, the
+    assistant turn of a chat record (``messages`` or ``prompt-completion``, :mod:`trajprep.corpus.chat`)."""
+    return parse_answer(str(record.get("type")), assistant_content(record), homography=homography, frames=frames, tasks=tasks)

@@ -1,0 +1,249 @@
+"""``trajprep export --format messages|prompt-completion``: the chat records hold the paper's own texts.
+
+The oracle is the paper's files: every golden record, rewritten here by hand into the chat record
+of chatspec (metadata keys in order, then the turns), must be the exported line byte for byte —
+for the eth test files (all 8 variants, both forms, both framings, with and without a system prompt)
+and the train-mini file (200 augmentations, worker processes, shards, zstd). The fast assembler
+equals the reference writer on random phases too, and the stream, the Hugging Face datasets, the
+card's configs, the answer parser and the Dask engine all give the same records.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import zstandard
+from pathlib import Path
+
+import pytest
+
+from labels import compute_labels
+from trajprep.corpus.assemble import ChunkAssembler, file_context
+from trajprep.corpus.chat import ChatForm, ChatFormError, chat_form_of, read_system_prompt, user_content
+from trajprep.corpus.reference import reference_lines
+from trajprep.corpus.stream import CorpusStream
+from trajprep.corpus.variants import VARIANTS, Variant
+from trajprep.eval.answers import parse_answer, parse_record_answer
+from trajprep.splits import SplitPart
+from trajprep.store import TrackStore
+
+from test_export import CAPTIONS, random_phase
+
+# chatspec: the JSON corpus's metadata keys, in this order, before the turns
+METADATA = ("id", "type", "scene", "frame", "n_ped", "ped_id", "non_linear_ped", "obs_traj", "pred_traj")
+SYSTEM = 'You forecast pedestrian trajectories. Answer in the corpus\'s "[(x, y), ...]" form — ünï.'
+
+
+def chat_line(golden_line: bytes, form: str, framing: str, system: str | None) -> bytes:
+    """The chat record of one of the paper's lines, written out by hand from chatspec."""
+    r = json.loads(golden_line)
+    obs = r["observation"]
+    assert obs.startswith("question: ") and obs.endswith(" answer:")
+    question, sep, context = obs[len("question: "): -len(" answer:")].partition(" context: ")
+    assert sep
+    user = obs if framing == "t5" else question + "\n" + context
+    asked = ([{"role": "system", "content": system}] if system is not None else []) + [{"role": "user", "content": user}]
+    answer = [{"role": "assistant", "content": r["forecast"]}]
+    record = {k: r[k] for k in METADATA}
+    if form == "messages":
+        record["messages"] = asked + answer
+    else:
+        record["prompt"], record["completion"] = asked, answer
+    return (json.dumps(record) + "\n").encode()
+
+
+def chat_file(golden: bytes, form: str, framing: str, system: str | None) -> bytes:
+    return b"".join(chat_line(line, form, framing, system) for line in golden.splitlines(keepends=True))
+
+
+def assembled(phase, variant: Variant, labels, chat: ChatForm, chunk: int) -> bytes:
+    ctx = file_context(phase, variant, CAPTIONS, labels, chat=chat)
+    asm = ChunkAssembler()
+    return b"".join(asm.chunk(ctx, k, s, min(s + chunk, ctx.num_targets)).tobytes() for k in ctx.task_names for s in range(0, ctx.num_targets, chunk))
+
+
+FORMS = [
+    ChatForm("messages"),
+    ChatForm("messages", "t5", SYSTEM),
+    ChatForm("prompt-completion", "plain", "Be brief.\n\tReally."),
+    ChatForm("prompt-completion", "t5"),
+]
+
+
+# --------------------------------------------------------------------------- fast path = reference
+
+
+@pytest.mark.parametrize("form", FORMS, ids=lambda f: f"{f.format}-{f.framing}-{'system' if f.system_prompt else 'none'}")
+def test_assembled_chat_lines_equal_the_reference_writer(form: ChatForm) -> None:
+    """Every variant of a random val/test phase (escapes in captions and scene names, lone pedestrians)."""
+    phase = random_phase(2, train=False)
+    labels = compute_labels(phase.windows, phase.prompts, "lmtraj")
+    for variant in VARIANTS:
+        expected = "".join(reference_lines(phase, variant, CAPTIONS, labels, chat=form)).encode()
+        assert assembled(phase, variant, labels, form, chunk=5) == expected, variant.name
+
+
+def test_assembled_train_chat_lines_equal_the_reference_writer() -> None:
+    """A random train phase (200 augmentations per forecast target), both forms."""
+    phase = random_phase(7, train=True, min_peds=2)
+    w = phase.windows
+    keep = int(w.offsets[3])
+    from trajprep.corpus.inputs import PhaseInput
+    from trajprep.windows import prompt_sets
+
+    small = type(w)(w.scene[:3], w.frame[:3], w.offsets[:4], w.agent_id[:keep], w.traj[:keep], w.non_linear[:keep], w.obs_len)
+    phase = PhaseInput(small, prompt_sets(small, shuffle_seed=0), phase.window_scene[:3], phase.scenes, True)
+    labels = compute_labels(phase.windows, phase.prompts, "lmtraj")
+    for form, variant in ((FORMS[1], "meter-multimodal"), (FORMS[2], "pixel-nocontext")):
+        v = Variant.parse(variant)
+        assert assembled(phase, v, labels, form, chunk=2) == "".join(reference_lines(phase, v, CAPTIONS, labels, chat=form)).encode()
+
+
+# --------------------------------------------------------------------------- the paper's files
+
+
+def export(cli, store: Path, out: Path, *extra: object, check: bool = True):
+    return cli("export", "--store", store, "--out", out, "--folds", "eth", "--phases", "test", "--quiet", *extra, check=check)
+
+
+@pytest.fixture(scope="module")
+def chat_exports(tmp_path_factory: pytest.TempPathFactory, eth_ucy_store: Path, cli) -> dict[str, Path]:
+    """eth test through the command line: messages (plain, no system prompt) into a folder that
+    already holds two of the paper's files, prompt-completion (t5, a system prompt from a file)."""
+    root = tmp_path_factory.mktemp("chat")
+    export(cli, eth_ucy_store, root / "messages", "--variants", "meter-multimodal,pixel")
+    export(cli, eth_ucy_store, root / "messages", "--format", "messages")
+    (root / "system.txt").write_text(SYSTEM + "\n", encoding="utf-8")
+    export(cli, eth_ucy_store, root / "pc", "--format", "prompt-completion", "--chat-framing", "t5", "--system-prompt", root / "system.txt", "--jobs", "2")
+    return {"messages": root / "messages", "prompt-completion": root / "pc"}
+
+
+CASES = {"messages": ("plain", None), "prompt-completion": ("t5", SYSTEM)}
+
+
+@pytest.mark.parametrize("form", list(CASES))
+def test_chat_files_hold_the_papers_records(chat_exports: dict[str, Path], shared_root: Path, form: str) -> None:
+    """All 8 eth test variants: each line is the paper's record rewritten by chatspec, byte for byte;
+    the manifest records the form, framing and system prompt; the paper's files beside them are untouched."""
+    framing, system = CASES[form]
+    out = chat_exports[form]
+    manifest = json.loads((out / "manifest.json").read_text())
+    for variant in VARIANTS:
+        golden = (shared_root / "golden/eth-test" / f"eth-test-8-12-{variant.name}.json").read_bytes()
+        name = f"eth-test-8-12-{variant.name}.{form}.json"
+        assert (out / name).read_bytes() == chat_file(golden, form, framing, system), name
+        entry = manifest["files"][name]
+        assert (entry["format"], entry["framing"], entry["system_prompt"]) == (form, framing, system)
+        assert chat_form_of(entry) == ChatForm(form, framing, system)
+    if form == "messages":  # exported earlier into the same folder: still the paper's bytes, still in the manifest
+        for variant in ("meter-multimodal", "pixel"):
+            name = f"eth-test-8-12-{variant}.json"
+            assert (out / name).read_bytes() == (shared_root / "golden/eth-test" / name).read_bytes()
+            assert manifest["files"][name]["format"] == "json" and "framing" not in manifest["files"][name]
+    assert not list(out.glob("lmtraj-config-*.json")) or form == "messages"  # chat exports write no trainer config
+    assert sorted(p.name for p in chat_exports["prompt-completion"].glob("lmtraj-config-*")) == []
+
+
+def test_train_phase_chat_file_in_shards_with_workers(train_mini_store: Path, shared_root: Path, tmp_path: Path, cli) -> None:
+    """The train-mini file (200 augmented forecast records per target, seeded neighbour shuffle),
+    2 worker processes, 3 zstd shards: decompressed and joined, the paper's records in chat form."""
+    from trajprep.corpus.export import ExportOptions, PhaseSpec, export_corpus
+
+    store = TrackStore.open(train_mini_store)
+    spec = PhaseSpec("hotel", "train", (SplitPart("eth-ucy", "biwi_hotel", "train"),))
+    options = ExportOptions(variants=(Variant.parse("meter-multimodal"),), jobs=2, shards=3, compress="zstd", format="messages", system_prompt="Hi.")
+    export_corpus(store, tmp_path, [spec], options)
+    names = [f"hotel-train-8-12-meter-multimodal-{i:05d}-of-00003.messages.json.zst" for i in range(3)]
+    data = b"".join(zstandard.ZstdDecompressor().stream_reader((tmp_path / n).read_bytes(), read_across_frames=True).read() for n in names)
+    golden = gzip.decompress((shared_root / "golden/train-mini/hotel-train-8-12-meter-multimodal.json.gz").read_bytes())
+    assert data == chat_file(golden, "messages", "plain", "Hi.")
+    entry = json.loads((tmp_path / "manifest.json").read_text())["files"]["hotel-train-8-12-meter-multimodal.messages.json.zst"]
+    assert [s["name"] for s in entry["shards"]] == names and entry["total_records"] == 9225 and entry["system_prompt"] == "Hi."
+
+
+# --------------------------------------------------------------------------- readers of the records
+
+
+def test_stream_and_datasets_yield_the_files_records(chat_exports: dict[str, Path], eth_ucy_store: Path) -> None:
+    """CorpusStream (whole and in shards), hf_iterable_dataset and TorchRecordDataset with the file's chat form."""
+    from trajprep.corpus.iterable import TorchRecordDataset, hf_iterable_dataset
+
+    store = TrackStore.open(eth_ucy_store)
+    for form, (framing, system) in CASES.items():
+        chat = ChatForm(form, framing, system)
+        stream = CorpusStream(store, "leave-one-out", "eth", "test", Variant.parse("meter-multimodal"), chat=chat, chunk_bytes=64 << 10)
+        data = (chat_exports[form] / stream.filename).read_bytes()
+        assert b"".join(stream.chunks()) == data
+        assert b"".join(b"".join(stream.lines((i, 3))) for i in range(3)) == data
+        records = [json.loads(line) for line in data.splitlines()]
+        ds = hf_iterable_dataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=3, chat=chat)
+        assert list(ds) == records
+        assert list(TorchRecordDataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=3, chat=chat)) == records
+        table = next(stream.tables())
+        assert table.column_names == [*METADATA, *(["messages"] if form == "messages" else ["prompt", "completion"])]
+        assert table.slice(0, 1).to_pylist()[0] == records[0]
+
+
+def test_load_dataset_reads_every_chat_config(chat_exports: dict[str, Path], tmp_path: Path) -> None:
+    """The card's configs: a subset (phases as splits) and a file's own, for both forms; the paper's
+    configs beside them still load the paper's records."""
+    datasets = pytest.importorskip("datasets")
+    out = chat_exports["messages"]
+    card = (out / "README.md").read_text()
+    assert "config_name: eth-meter-multimodal-messages" in card and "config_name: eth-meter-multimodal\n" in card
+    chat = datasets.load_dataset(str(out), "eth-meter-multimodal-messages", cache_dir=str(tmp_path))["test"]
+    assert chat.num_rows == 1086 and [t["role"] for t in chat[0]["messages"]] == ["user", "assistant"]
+    paper = datasets.load_dataset(str(out), "eth-test-8-12-meter-multimodal", cache_dir=str(tmp_path))["test"]
+    assert chat[5]["messages"][1]["content"] == paper[5]["forecast"] and "messages" not in paper.column_names
+    pc = datasets.load_dataset(str(chat_exports["prompt-completion"]), "eth-test-8-12-pixel-prompt-completion", cache_dir=str(tmp_path))["test"]
+    assert pc.num_rows == 181 and pc[0]["prompt"][0] == {"role": "system", "content": SYSTEM}
+    assert pc[0]["completion"][0]["role"] == "assistant"
+
+
+def test_answer_parser_reads_every_assistant_turn_back(chat_exports: dict[str, Path], shared_root: Path) -> None:
+    """Every golden record of the 8 eth test files, all six task types: the assistant text of the
+    chat record parses to the same value as the paper's forecast text."""
+    seen = set()
+    for form in CASES:
+        for variant in VARIANTS:
+            lines = (chat_exports[form] / f"eth-test-8-12-{variant.name}.{form}.json").read_bytes().splitlines()
+            golden = (shared_root / "golden/eth-test" / f"eth-test-8-12-{variant.name}.json").read_bytes().splitlines()
+            for line, paper in zip(lines, golden, strict=True):
+                record, truth = json.loads(line), json.loads(paper)
+                got, want = parse_record_answer(record), parse_answer(truth["type"], truth["forecast"])
+                assert (got == want).all() if hasattr(got, "shape") else got == want
+                assert user_content(record) == (truth["observation"] if form == "prompt-completion" else user_content(record))
+                seen.add(record["type"])
+    assert seen == {"forecast", "destination", "direction", "group", "collision", "mimicry"}
+
+
+# --------------------------------------------------------------------------- engines, options, errors
+
+
+def test_dask_engine_writes_the_local_engines_chat_shards(cli, eth_ucy_store: Path, tmp_path: Path) -> None:
+    """One small run on a 2-process LocalCluster: the same shard bytes, manifest and card as the local engine."""
+    distributed = pytest.importorskip("distributed")
+    args = ["--variants", "meter-multimodal,pixel", "--shards", "2", "--format", "prompt-completion", "--system-prompt", "Hi.", "--no-progress"]
+    export(cli, eth_ucy_store, tmp_path / "local", *args)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1") as cluster:
+        export(cli, eth_ucy_store, tmp_path / "dask", *args, "--engine", "dask", "--scheduler", cluster.scheduler_address)
+    local = {p.name: p.read_bytes() for p in (tmp_path / "local").iterdir() if p.name != ".trajprep.lock"}
+    dask = {p.name: p.read_bytes() for p in (tmp_path / "dask").iterdir() if p.name != ".trajprep.lock"}
+    assert "eth-test-8-12-pixel-00001-of-00002.prompt-completion.json" in local and dask == local
+
+
+def test_chat_options_are_refused_one_line(cli, eth_ucy_store: Path, tmp_path: Path) -> None:
+    """Chat options without a chat format, an empty system prompt file: one line, exit 2, nothing written."""
+    empty = tmp_path / "empty.txt"
+    empty.write_text("\n")
+    for extra, problem in (
+        (["--system-prompt", "Hi."], "apply to --format messages or prompt-completion"),
+        (["--format", "parquet", "--chat-framing", "t5"], "apply to --format messages or prompt-completion"),
+        (["--format", "messages", "--system-prompt", empty], "system prompt is empty"),
+    ):
+        result = export(cli, eth_ucy_store, tmp_path / "out", *extra, check=False)
+        assert result.returncode == 2 and problem in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
+        assert not (tmp_path / "out").exists()
+    assert read_system_prompt("not a file, a prompt") == "not a file, a prompt"
+    with pytest.raises(ChatFormError, match="unknown chat framing"):
+        ChatForm("messages", "chatml")
