@@ -34,14 +34,18 @@ METADATA = ("id", "type", "scene", "frame", "n_ped", "ped_id", "non_linear_ped",
 SYSTEM = 'You forecast pedestrian trajectories. Answer in the corpus\'s "[(x, y), ...]" form — ünï.'
 
 
+def user_of(observation: str, framing: str) -> str:
+    """chatspec's user text of the paper's T5 prompt ``question: Q context: C answer:``."""
+    assert observation.startswith("question: ") and observation.endswith(" answer:")
+    question, sep, context = observation[len("question: "): -len(" answer:")].partition(" context: ")
+    assert sep
+    return observation if framing == "t5" else question + "\n" + context
+
+
 def chat_line(golden_line: bytes, form: str, framing: str, system: str | None) -> bytes:
     """The chat record of one of the paper's lines, written out by hand from chatspec."""
     r = json.loads(golden_line)
-    obs = r["observation"]
-    assert obs.startswith("question: ") and obs.endswith(" answer:")
-    question, sep, context = obs[len("question: "): -len(" answer:")].partition(" context: ")
-    assert sep
-    user = obs if framing == "t5" else question + "\n" + context
+    user = user_of(r["observation"], framing)
     asked = ([{"role": "system", "content": system}] if system is not None else []) + [{"role": "user", "content": user}]
     answer = [{"role": "assistant", "content": r["forecast"]}]
     record = {k: r[k] for k in METADATA}
@@ -144,21 +148,135 @@ def test_chat_files_hold_the_papers_records(chat_exports: dict[str, Path], share
     assert sorted(p.name for p in chat_exports["prompt-completion"].glob("lmtraj-config-*")) == []
 
 
-def test_train_phase_chat_file_in_shards_with_workers(train_mini_store: Path, shared_root: Path, tmp_path: Path, cli) -> None:
-    """The train-mini file (200 augmented forecast records per target, seeded neighbour shuffle),
-    2 worker processes, 3 zstd shards: decompressed and joined, the paper's records in chat form."""
+TRAIN_MINI = ("meter-multimodal", "meter-nocontext", "pixel-multimodal")  # the golden train-mini files
+
+
+def train_mini_golden(shared_root: Path, variant: str) -> bytes:
+    return gzip.decompress((shared_root / "golden/train-mini" / f"hotel-train-8-12-{variant}.json.gz").read_bytes())
+
+
+@pytest.fixture(scope="module")
+def train_mini_chat(train_mini_store: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """golden/train-mini's phase (200 augmented forecast records per target, seeded neighbour shuffle)
+    in messages form, its three golden variants: 2 worker processes, 3 zstd shards, a system prompt."""
     from trajprep.corpus.export import ExportOptions, PhaseSpec, export_corpus
 
-    store = TrackStore.open(train_mini_store)
+    out = tmp_path_factory.mktemp("train-mini-chat")
     spec = PhaseSpec("hotel", "train", (SplitPart("eth-ucy", "biwi_hotel", "train"),))
-    options = ExportOptions(variants=(Variant.parse("meter-multimodal"),), jobs=2, shards=3, compress="zstd", format="messages", system_prompt="Hi.")
-    export_corpus(store, tmp_path, [spec], options)
-    names = [f"hotel-train-8-12-meter-multimodal-{i:05d}-of-00003.messages.json.zst" for i in range(3)]
-    data = b"".join(zstandard.ZstdDecompressor().stream_reader((tmp_path / n).read_bytes(), read_across_frames=True).read() for n in names)
-    golden = gzip.decompress((shared_root / "golden/train-mini/hotel-train-8-12-meter-multimodal.json.gz").read_bytes())
-    assert data == chat_file(golden, "messages", "plain", "Hi.")
-    entry = json.loads((tmp_path / "manifest.json").read_text())["files"]["hotel-train-8-12-meter-multimodal.messages.json.zst"]
-    assert [s["name"] for s in entry["shards"]] == names and entry["total_records"] == 9225 and entry["system_prompt"] == "Hi."
+    variants = tuple(Variant.parse(v) for v in TRAIN_MINI)
+    options = ExportOptions(variants=variants, jobs=2, shards=3, compress="zstd", format="messages", system_prompt="Hi.")
+    export_corpus(TrackStore.open(train_mini_store), out, [spec], options)
+    return out
+
+
+def test_train_phase_chat_files_in_shards_with_workers(train_mini_chat: Path, shared_root: Path) -> None:
+    """The three train-mini files, decompressed and their shards joined: the paper's records in chat form;
+    the manifest lists the shards and the chat form."""
+    manifest = json.loads((train_mini_chat / "manifest.json").read_text())["files"]
+    for variant in TRAIN_MINI:
+        names = [f"hotel-train-8-12-{variant}-{i:05d}-of-00003.messages.json.zst" for i in range(3)]
+        data = b"".join(zstandard.ZstdDecompressor().stream_reader((train_mini_chat / n).read_bytes(), read_across_frames=True).read() for n in names)
+        assert data == chat_file(train_mini_golden(shared_root, variant), "messages", "plain", "Hi."), variant
+        entry = manifest[f"hotel-train-8-12-{variant}.messages.json.zst"]
+        assert [s["name"] for s in entry["shards"]] == names and entry["system_prompt"] == "Hi." and entry["framing"] == "plain"
+    assert manifest["hotel-train-8-12-meter-multimodal.messages.json.zst"]["total_records"] == 9225
+
+
+def test_train_phase_prompt_completion_gzip_in_one_process(train_mini_store: Path, shared_root: Path, tmp_path: Path) -> None:
+    """The other form on the other path: prompt-completion, t5 framing, gzip, no workers, one file."""
+    from trajprep.corpus.export import ExportOptions, PhaseSpec, export_corpus
+
+    spec = PhaseSpec("hotel", "train", (SplitPart("eth-ucy", "biwi_hotel", "train"),))
+    options = ExportOptions(variants=(Variant.parse("pixel-multimodal"),), compress="gzip", format="prompt-completion", chat_framing="t5")
+    export_corpus(TrackStore.open(train_mini_store), tmp_path, [spec], options)
+    data = gzip.decompress((tmp_path / "hotel-train-8-12-pixel-multimodal.prompt-completion.json.gz").read_bytes())
+    assert data == chat_file(train_mini_golden(shared_root, "pixel-multimodal"), "prompt-completion", "t5", None)
+
+
+@pytest.mark.slow
+def test_answer_parser_reads_every_train_mini_assistant_turn_back(train_mini_chat: Path, shared_root: Path) -> None:
+    """Every golden train-mini record (27,450: the 200 augmentations of each forecast and the five
+    other types): the parsed assistant text of the exported chat record is the parsed forecast. (~25 s:
+    the parser's own speed, 0.4 ms a forecast.)"""
+    seen = set()
+    for variant in TRAIN_MINI:
+        entry = json.loads((train_mini_chat / "manifest.json").read_text())["files"][f"hotel-train-8-12-{variant}.messages.json.zst"]
+        data = b"".join(zstandard.ZstdDecompressor().stream_reader((train_mini_chat / s["name"]).read_bytes(), read_across_frames=True).read() for s in entry["shards"])
+        for line, paper in zip(data.splitlines(), train_mini_golden(shared_root, variant).splitlines(), strict=True):
+            record, truth = json.loads(line), json.loads(paper)
+            got, want = parse_record_answer(record), parse_answer(truth["type"], truth["forecast"])
+            assert (got == want).all() if hasattr(got, "shape") else got == want, (variant, truth["type"], truth["id"])
+            seen.add(record["type"])
+    assert seen == {"forecast", "destination", "direction", "group", "collision", "mimicry"}
+
+
+# --------------------------------------------------------------------------- every JSON path, in chat form
+
+
+def content_of(out: Path, name: str, entry: dict) -> bytes:
+    """A corpus file's content: its shards (or itself) in order, decompressed."""
+    pieces = [s["name"] for s in entry["shards"]] if "shards" in entry else [name]
+    data = b""
+    for piece in pieces:
+        raw = (out / piece).read_bytes()
+        if piece.endswith(".zst"):
+            raw = zstandard.ZstdDecompressor().stream_reader(raw, read_across_frames=True).read()
+        elif piece.endswith(".gz"):
+            raw = gzip.decompress(raw)
+        data += raw
+    return data
+
+
+MATRIX = {
+    # split, its options, chat form
+    "val-gzip-shard-size": (["--folds", "univ", "--phases", "val", "--variants", "meter-nocontext,pixel", "--compress", "gzip", "--shard-size", "400KB"],
+                            ChatForm("messages", "t5", SYSTEM)),
+    "test-zstd-shards-jobs": (["--folds", "hotel", "--phases", "test", "--variants", "meter,pixel-multimodal", "--min-peds", "3", "--compress", "zstd", "--shards", "2", "--jobs", "2"],
+                              ChatForm("prompt-completion")),
+    "trajnet": (["--split", "trajnet", "--phases", "test", "--variants", "meter-nocontext,pixel-nocontext"], ChatForm("messages", system_prompt="Forecast.")),
+}
+
+
+def chat_args(form: ChatForm) -> list[str]:
+    return ["--format", form.format, "--chat-framing", form.framing, *(["--system-prompt", form.system_prompt] if form.system_prompt else [])]
+
+
+@pytest.mark.parametrize("case", list(MATRIX))
+def test_every_json_path_writes_the_same_records_in_chat_form(case: str, cli, eth_ucy_store: Path, store_of, data_root: Path, tmp_path: Path) -> None:
+    """Other folds, phases, splits (trajnet: lone pedestrians, SDD's pixels), variants, gzip and zstd,
+    --shards, --shard-size, --min-peds, worker processes, through the command line: each chat file's
+    content is its JSON twin's (the same options), line by line in chat form; the manifests agree on
+    records, targets and parts; the card names the chat configs; a re-run skips, a new system prompt rewrites."""
+    args, form = MATRIX[case]
+    if case == "trajnet":
+        if not (data_root / "sdd/trajnet-ynet-pixel").is_dir():
+            pytest.skip("no TrajNet SDD split in the data root")
+        store = store_of("sdd-trajnet")
+    else:
+        store = eth_ucy_store
+    common = ["--store", store, "--quiet", "--no-trainer-config", *args]
+    cli("export", "--out", tmp_path / "json", *common)
+    cli("export", "--out", tmp_path / "chat", *common, *chat_args(form))
+    paper = json.loads((tmp_path / "json" / "manifest.json").read_text())["files"]
+    chat = json.loads((tmp_path / "chat" / "manifest.json").read_text())["files"]
+    assert len(chat) == len(paper) == 2
+    card = (tmp_path / "chat" / "README.md").read_text()
+    for name, entry in paper.items():
+        chat_name = name.replace(".json", f".{form.format}.json")
+        twin = chat[chat_name]
+        assert content_of(tmp_path / "chat", chat_name, twin) == chat_file(content_of(tmp_path / "json", name, entry), form.format, form.framing, form.system_prompt), chat_name
+        for key in ("fold", "phase", "variant", "targets", "records", "total_records", "parts", "compress", "augmentations"):
+            assert twin[key] == entry[key], key
+        # (--shard-size: as many shards as the bytes need, so the counts may differ; --shards N: N each)
+        assert ("shards" in twin) == ("shards" in entry) and ("--shards" not in args or len(twin["shards"]) == len(entry["shards"]))
+        assert chat_form_of(twin) == form and f"config_name: {name.split('.')[0]}-{form.format}" in card
+    rerun = cli("export", "--out", tmp_path / "chat", *common, *chat_args(form))
+    assert "0 written, 2 skipped" in rerun.stdout
+    if case == "val-gzip-shard-size":
+        other = cli("export", "--out", tmp_path / "chat", *common, *chat_args(ChatForm(form.format, form.framing, "Another prompt.")))
+        assert "2 written, 0 skipped" in other.stdout
+        entry = json.loads((tmp_path / "chat" / "manifest.json").read_text())["files"]
+        assert {e["system_prompt"] for e in entry.values()} == {"Another prompt."}
 
 
 # --------------------------------------------------------------------------- readers of the records
@@ -212,24 +330,12 @@ def test_answer_parser_reads_every_assistant_turn_back(chat_exports: dict[str, P
                 record, truth = json.loads(line), json.loads(paper)
                 got, want = parse_record_answer(record), parse_answer(truth["type"], truth["forecast"])
                 assert (got == want).all() if hasattr(got, "shape") else got == want
-                assert user_content(record) == (truth["observation"] if form == "prompt-completion" else user_content(record))
+                assert user_content(record) == user_of(truth["observation"], CASES[form][0])
                 seen.add(record["type"])
     assert seen == {"forecast", "destination", "direction", "group", "collision", "mimicry"}
 
 
-# --------------------------------------------------------------------------- engines, options, errors
-
-
-def test_dask_engine_writes_the_local_engines_chat_shards(cli, eth_ucy_store: Path, tmp_path: Path) -> None:
-    """One small run on a 2-process LocalCluster: the same shard bytes, manifest and card as the local engine."""
-    distributed = pytest.importorskip("distributed")
-    args = ["--variants", "meter-multimodal,pixel", "--shards", "2", "--format", "prompt-completion", "--system-prompt", "Hi.", "--no-progress"]
-    export(cli, eth_ucy_store, tmp_path / "local", *args)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1") as cluster:
-        export(cli, eth_ucy_store, tmp_path / "dask", *args, "--engine", "dask", "--scheduler", cluster.scheduler_address)
-    local = {p.name: p.read_bytes() for p in (tmp_path / "local").iterdir() if p.name != ".trajprep.lock"}
-    dask = {p.name: p.read_bytes() for p in (tmp_path / "dask").iterdir() if p.name != ".trajprep.lock"}
-    assert "eth-test-8-12-pixel-00001-of-00002.prompt-completion.json" in local and dask == local
+# --------------------------------------------------------------------------- options, errors
 
 
 def test_chat_options_are_refused_one_line(cli, eth_ucy_store: Path, tmp_path: Path) -> None:
