@@ -80,6 +80,39 @@ def test_dask_engine_writes_the_local_engines_bytes(cli, cluster, eth_ucy_store:
         assert entry["content_sha256"] == hashlib.sha256(golden).hexdigest()
 
 
+@pytest.mark.parametrize("extra", [
+    ["--format", "messages", "--system-prompt", "Hi.", "--shards", "3", "--compress", "zstd", "--content-digest"],
+    ["--format", "prompt-completion", "--chat-framing", "t5", "--shards", "2", "--no-whole-digest"],
+], ids=["messages-zstd", "prompt-completion-t5"])
+def test_dask_engine_writes_the_local_engines_chat_files(cli, cluster, eth_ucy_store: Path, shared_root: Path, tmp_path: Path, extra: list[str]) -> None:
+    """The chat forms on the cluster: the local engine's shard bytes, manifest and card; the joined
+    shards are the paper's records in chat form; a local re-run of the cluster's output skips both files."""
+    import zstandard
+
+    from test_chat import chat_file
+
+    address, _ = cluster
+    export(cli, eth_ucy_store, tmp_path / "local", *extra)
+    export(cli, eth_ucy_store, tmp_path / "dask", *extra, *on_dask(address))
+    local, dask = files_of(tmp_path / "local"), files_of(tmp_path / "dask")
+    assert sorted(dask) == sorted(local)
+    for name in local:
+        assert dask[name] == local[name], name
+    form, framing, system = (extra[1], "t5", None) if extra[1] == "prompt-completion" else (extra[1], "plain", "Hi.")
+    entries = json.loads(local["manifest.json"])["files"]
+    for variant in ("meter-multimodal", "pixel"):
+        entry = entries[f"eth-test-8-12-{variant}.{form}.json" + (".zst" if "zstd" in extra else "")]
+        data = b"".join(dask[s["name"]] for s in entry["shards"])
+        if "zstd" in extra:
+            data = zstandard.ZstdDecompressor().stream_reader(data, read_across_frames=True).read()
+        golden = (shared_root / "golden/eth-test" / GOLDEN.format(variant)).read_bytes()
+        assert data == chat_file(golden, form, framing, system)
+        assert (entry["framing"], entry["system_prompt"]) == (framing, system)
+    assert "config_name: eth-pixel-" + form in local["README.md"].decode()
+    proc = export(cli, eth_ucy_store, tmp_path / "dask", *extra)
+    assert "0 written, 2 skipped" in proc.stdout
+
+
 @pytest.mark.parametrize("extra", [["--compress", "zstd", "--content-digest"], ["--format", "parquet"]], ids=["zstd", "parquet"])
 def test_without_the_whole_digest_both_engines_write_the_same_shards(cli, cluster, eth_ucy_store: Path, tmp_path: Path, extra: list[str]) -> None:
     """--no-whole-digest (no serial pass over the content on the client): the engines still agree byte
