@@ -2,7 +2,8 @@
 
 Golden files (the paper's own output) are the reference: every eth test variant, and the train-mini
 files (200 augmentations per forecast record). Shards must concatenate to the file and each shard
-must assemble only the targets its records come from.
+must assemble only the targets its records come from. The chat forms stream the same records in
+their turns (the golden files rewritten by chatspec, tests/test_chat.py).
 """
 
 from __future__ import annotations
@@ -15,11 +16,14 @@ from pathlib import Path
 import pytest
 
 from trajprep.corpus.assemble import ChunkAssembler
+from trajprep.corpus.chat import ChatForm
 from trajprep.corpus.shards import ShardError, shard_bounds
 from trajprep.corpus.stream import CorpusStream, StreamError
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
+
+from test_chat import chat_file, chat_line
 
 
 @pytest.fixture(scope="module")
@@ -105,3 +109,46 @@ def test_sampled_augmentation_shows_one_augmented_copy_per_target_and_epoch(trai
     assert sharded == lines
     with pytest.raises(StreamError, match="augment"):
         CorpusStream(store, "custom", "hotel", "train", Variant.parse("meter"), parts=(part,), augment="some")
+
+
+# --------------------------------------------------------------------------- the chat forms (trajprep.corpus.chat)
+
+CHAT = {
+    "messages": ChatForm("messages"),
+    "prompt-completion-t5-system": ChatForm("prompt-completion", "t5", "Forecast the walk."),
+}
+
+
+@pytest.mark.parametrize("name", list(CHAT))
+def test_chat_stream_equals_the_chat_form_of_the_papers_eth_test_files(store: TrackStore, shared_root: Path, name: str) -> None:
+    """Every eth test variant streamed in a chat form: the golden file's records rewritten by
+    chatspec (tests/test_chat.py), under the export's file name; shards concatenate to it."""
+    form = CHAT[name]
+    for variant in VARIANTS:
+        stream = CorpusStream(store, "leave-one-out", "eth", "test", variant, chat=form, chunk_bytes=64 << 10)
+        golden = (shared_root / "golden" / "eth-test" / variant.filename("eth", "test", 8, 12)).read_bytes()
+        expected = chat_file(golden, form.format, form.framing, form.system_prompt)
+        assert stream.filename == f"eth-test-8-12-{variant.name}.{form.format}.json"
+        assert b"".join(stream.chunks()) == expected and stream.num_records == golden.count(b"\n")
+        if variant.name == "meter-multimodal":
+            assert [line for i in range(7) for line in stream.lines((i, 7))] == expected.splitlines(keepends=True)
+
+
+def test_chat_train_shards_and_sampled_augmentations_follow_the_json_stream(train_mini_store: Path, shared_root: Path) -> None:
+    """golden/train-mini in messages form: 5 shards join to the chat form of the golden file; with
+    augment="sample" each epoch draws the JSON stream's augmentations (the same records, in chat form)."""
+    part = SplitPart("eth-ucy", "biwi_hotel", "train")
+    store = TrackStore.open(train_mini_store)
+    form = ChatForm("messages", system_prompt="Hi.")
+
+    def stream(chat: ChatForm | None, **options: object) -> CorpusStream:
+        return CorpusStream(store, "custom", "hotel", "train", Variant.parse("meter-multimodal"), parts=(part,), chunk_bytes=256 << 10, chat=chat, **options)
+
+    with gzip.open(shared_root / "golden" / "train-mini" / "hotel-train-8-12-meter-multimodal.json.gz") as handle:
+        golden = handle.read()
+    whole = stream(form)
+    assert b"".join(b"".join(whole.chunks((i, 5))) for i in range(5)) == chat_file(golden, "messages", "plain", "Hi.")
+    for epoch in (0, 1):
+        paper = list(stream(None, augment="sample", epoch=epoch).lines())
+        chat = [line for i in range(3) for line in stream(form, augment="sample", epoch=epoch).lines((i, 3))]
+        assert chat == [chat_line(line, "messages", "plain", "Hi.") for line in paper] and len(chat) == 45 * 6
