@@ -199,3 +199,99 @@ def test_set_epoch_chooses_the_drawn_augmentations(train_mini_store: Path) -> No
     workers.set_epoch(1)
     loader = torch.utils.data.DataLoader(workers, batch_size=None, num_workers=2, multiprocessing_context="spawn")
     assert keys(loader) == drawn[1]
+
+
+# --------------------------------------------------------------------------- the chat forms (trajprep.corpus.chat)
+
+CHAT_TEMPLATE = "{% for m in messages %}<{{ m['role'] }}>{{ m['content'] }}\n{% endfor %}"
+
+
+@pytest.fixture(scope="module")
+def chat_files(eth_ucy_store: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """eth test meter-multimodal exported in both chat forms (the files a trainer would read)."""
+    from trajprep.corpus.chat import CHAT_FORMATS
+    from trajprep.corpus.export import ExportOptions, export_corpus, split_phases
+    from trajprep.corpus.variants import Variant
+    from trajprep.store import TrackStore
+
+    store = TrackStore.open(eth_ucy_store)
+    out = tmp_path_factory.mktemp("chat-files")
+    for form in CHAT_FORMATS:
+        system = "Forecast." if form == "prompt-completion" else None
+        options = ExportOptions(variants=(Variant.parse("meter-multimodal"),), format=form, system_prompt=system, trainer_config=False)
+        export_corpus(store, out, split_phases(store, "leave-one-out", ["eth"], ["test"]), options)
+    return {form: out / f"eth-test-8-12-meter-multimodal.{form}.json" for form in CHAT_FORMATS}
+
+
+def chat_of(form: str) -> "ChatForm":
+    from trajprep.corpus.chat import ChatForm
+
+    return ChatForm(form, system_prompt="Forecast." if form == "prompt-completion" else None)
+
+
+@pytest.mark.parametrize("form", ["messages", "prompt-completion"])
+def test_chat_datasets_yield_the_exported_chat_file(eth_ucy_store: Path, chat_files: dict[str, Path], tmp_path: Path, form: str) -> None:
+    """hf_iterable_dataset (plain and Arrow-backed) and TorchRecordDataset (rank 1 of 2's records, through 2
+    spawned DataLoader workers for messages; tables) in a chat form: the exported chat file's records, as
+    ``load_dataset("json")`` reads them; the turn columns are declared before the first record; a chat
+    template renders the stream's conversations as it renders the file's."""
+    import pyarrow as pa
+
+    from trajprep.corpus.chat import user_content
+    from trajprep.corpus.parquet import record_schema
+    from trajprep.corpus.shards import shard_bounds
+
+    chat = chat_of(form)
+    records = [json.loads(line) for line in chat_files[form].read_text(encoding="utf-8").splitlines()]
+    from_file = datasets.load_dataset("json", data_files=str(chat_files[form]), split="train", cache_dir=str(tmp_path))
+    assert from_file.to_list() == records
+    turns = ["messages"] if form == "messages" else ["prompt", "completion"]
+    for arrow in (False, True):
+        ds = hf_iterable_dataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=2, chat=chat, arrow=arrow)
+        assert list(ds.features)[-len(turns):] == turns and "observation" not in ds.features
+        assert list(ds) == records
+
+    tokenizer = ByT5Tokenizer()
+    tokenizer.chat_template = CHAT_TEMPLATE
+
+    def render(batch: dict[str, list]) -> dict[str, list]:
+        conversations = batch["messages"] if form == "messages" else [p + c for p, c in zip(batch["prompt"], batch["completion"])]
+        texts = [tokenizer.apply_chat_template(c, tokenize=False) for c in conversations]
+        return {"text": texts, "input_ids": tokenizer(texts)["input_ids"]}
+
+    plain = hf_iterable_dataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=2, chat=chat)
+    streamed = list(plain.map(render, batched=True, remove_columns=list(records[0])))
+    assert streamed == from_file.map(render, batched=True, remove_columns=list(records[0])).to_list()
+    first = "<system>Forecast.\n<user>" if form == "prompt-completion" else "<user>"
+    assert streamed[0]["text"] == first + user_content(records[0]) + "\n<assistant>" + records[0][turns[-1]][-1]["content"] + "\n"
+
+    # the form reaches DataLoader workers (spawned: one phase load each; once, the messages form)
+    workers = 2 if form == "messages" else 0
+    loader = torch.utils.data.DataLoader(
+        TorchRecordDataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=4, rank=1, world_size=2, chat=chat),
+        batch_size=None, num_workers=workers, multiprocessing_context="spawn" if workers else None,
+    )
+    mine = [r for i in (1, 3) for r in records[slice(*shard_bounds(len(records), i, 4))]]  # rank 1 of 2: shards 1 and 3
+    assert sorted((r for r in loader), key=key) == sorted(mine, key=key)
+    tables = list(TorchRecordDataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=2, chat=chat, tables=True))
+    assert all(t.schema == record_schema("meter", chat) for t in tables) and pa.concat_tables(tables).to_pylist() == records
+
+
+def test_chat_set_epoch_draws_the_json_datasets_augmentations(train_mini_store: Path) -> None:
+    """augment="sample" in messages form (golden/train-mini): epoch e's records are the JSON dataset's
+    of epoch e (same types and ids, assistant = forecast), through ``set_epoch`` on the dataset and
+    on an Arrow-backed one."""
+    from trajprep.corpus.chat import ChatForm
+
+    part = SplitPart("eth-ucy", "biwi_hotel", "train")
+    chat = ChatForm("messages")
+
+    def make(**options: object) -> datasets.IterableDataset:
+        return hf_iterable_dataset(train_mini_store, "custom", "hotel", "train", "meter-multimodal", n_shards=3, augment="sample", parts=(part,), **options)
+
+    for epoch in (1, 2):  # (sorted: datasets 5.x reorders the shards at every epoch but 0)
+        paper = sorted((key(r), r["forecast"]) for r in make(epoch=epoch))
+        for arrow in (False, True):
+            ds = make(chat=chat, arrow=arrow)
+            ds.set_epoch(epoch)
+            assert sorted((key(r), r["messages"][-1]["content"]) for r in ds) == paper, (epoch, arrow)
