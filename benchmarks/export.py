@@ -21,7 +21,7 @@ then until ``/proc/meminfo`` has under 64 MB dirty or under writeback), so that 
 writeback (case b's 10.8 GB, the floor's) is not billed to the next. The output directory is
 deleted after each run (case (b) writes ~11 GB).
 
-    python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--repeat N] [--keep] [--floor]
+    python benchmarks/export.py [--store STORE] [--jobs 2] [--cases a,b] [--repeat N] [--keep] [--floor] [--versus-messages]
 
 ``--floor`` (after case b): the floor for durable writes — the same number of bytes written to the
 same filesystem by a plain loop of 16 MiB ``write`` calls and one ``fdatasync``, timed the same way —
@@ -33,6 +33,11 @@ plain eth train within 1.15x of the floor, zstd wall at most the plain wall with
 busy (CPU seconds of the process tree / wall), and with ``--cases ...,full`` the whole corpus in zstd
 within 600 s. Every figure is printed beside ``/proc/loadavg`` before and after its run: on a machine
 shared with other work, a load above ~2 means the figure measures the neighbours too.
+
+``--versus-messages`` (issue #29): each case of ``--cases`` and its chat twin (``am``, ``bm``: the same fold,
+phase and variant with ``--format messages``) alternately, ``--repeat`` times each (default: a 7, b 3),
+timings only, in one run: records per second of each (median wall), the messages/JSON ratio of the
+records per second, of the bytes and of the CPU seconds, beside ``/proc/loadavg``.
 
 Case (a) is short, so it runs 7 times (a fresh process each, memory not sampled) and the median wall
 time is reported with the minimum and maximum; one more, sampled run gives its memory figures.
@@ -63,6 +68,10 @@ CASES = {
     "bzd": {"folds": "eth", "phases": "train", "variants": "meter-multimodal", "extra": ["--compress", "zstd", "--content-digest"], "paper": "~27 min, ~30 GiB", "repeat": 1},
     "full": {"args": ["--compress", "zstd"], "paper": "not measured", "repeat": 1},
 }
+# issue #29: the chat form of a case (``--versus-messages``): the same fold, phase and variant as ``--format messages``
+MESSAGES = ["--format", "messages"]
+for _name in ("a", "b"):
+    CASES[_name + "m"] = {**CASES[_name], "extra": MESSAGES, "paper": "no chat form"}
 SETTLED_BYTES = 64 << 20
 QUIET_CORES = 0.15
 GOAL_REPEATS = {"b": 3, "bz": 3}  # --goals: medians of these (b: each run followed by the floor)
@@ -76,11 +85,12 @@ def _cpu_ticks() -> tuple[int, int]:
     return sum(values), values[3] + values[4]
 
 
-def settle(limit_s: float = 120.0) -> float:
+def settle(limit_s: float = 120.0, cpu_wait_s: float | None = None) -> float:
     """``sync``, then wait until the kernel holds under :data:`SETTLED_BYTES` dirty or under writeback
     and the CPUs are quiet (under :data:`QUIET_CORES` busy over a second: the kernel's own work after
     the last case, freeing a deleted 11 GB file's blocks for one, is not billed to the next); at most
-    ``limit_s``; returns the seconds waited."""
+    ``limit_s`` (for the quiet CPUs at most ``cpu_wait_s`` more, where given: on a machine shared
+    with other work they are never quiet); returns the seconds waited."""
     t0 = time.perf_counter()
     os.sync()
     while time.perf_counter() - t0 < limit_s:
@@ -90,7 +100,8 @@ def settle(limit_s: float = 120.0) -> float:
             break
         time.sleep(0.5)
     cores = os.cpu_count() or 1
-    while time.perf_counter() - t0 < limit_s:
+    cpu_until = time.perf_counter() + cpu_wait_s if cpu_wait_s is not None else t0 + limit_s
+    while time.perf_counter() < min(t0 + limit_s, cpu_until):
         before = _cpu_ticks()
         time.sleep(1.0)
         after = _cpu_ticks()
@@ -185,7 +196,7 @@ class Sampler(threading.Thread):
             time.sleep(self.period)
 
 
-def run_case(name: str, store: Path, jobs: int, keep: bool, sample: bool = True) -> dict:
+def run_case(name: str, store: Path, jobs: int, keep: bool, sample: bool = True, cpu_wait_s: float | None = None) -> dict:
     """One run of the command; ``sample``: also sample the process tree's memory (reading another
     process's ``smaps_rollup`` takes its memory-map lock, so timing runs go unsampled)."""
     case = CASES[name]
@@ -195,7 +206,7 @@ def run_case(name: str, store: Path, jobs: int, keep: bool, sample: bool = True)
     cmd += case.get("args") or ["--folds", case["folds"], "--phases", case["phases"], "--variants", case["variants"]]
     cmd += case.get("extra", [])
     try:
-        settled = settle()
+        settled = settle(cpu_wait_s=cpu_wait_s)
         load_before = loadavg()
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
@@ -275,6 +286,31 @@ def report_goals(results: dict[str, dict]) -> None:
         line("full leave-one-out zstd wall (s)", results["full"]["wall_s"], GOALS["full_s"])
 
 
+def versus_messages(names: list[str], store: Path, jobs: int, repeat: int, cpu_wait_s: float | None = None) -> None:
+    """Each case and its ``--format messages`` twin, alternating (the machine's drift hits both
+    alike), timings only; prints records per second of each and the ratios."""
+    for name in names:
+        twin = name + "m"
+        runs: dict[str, list[dict]] = {name: [], twin: []}
+        for _ in range(repeat or (7 if name == "a" else 3)):
+            for which in (name, twin):
+                runs[which].append(run_case(which, store, jobs, False, sample=False, cpu_wait_s=cpu_wait_s))
+        figures = {}
+        for which, rs in runs.items():
+            wall = statistics.median(r["wall_s"] for r in rs)
+            cpu = statistics.median(r["cpu_s"] for r in rs)
+            figures[which] = {"records": rs[0]["records"], "bytes": rs[0]["bytes"], "wall_s": wall, "cpu_s": cpu, "records_per_s": rs[0]["records"] / wall,
+                              "walls": [r["wall_s"] for r in rs], "loadavg": [r["loadavg_before"] for r in rs]}
+            print(f"({which}) {'messages' if which == twin else 'json'}: {rs[0]['records']:,} records, {rs[0]['bytes'] / 1e9:.3f} GB: "
+                  f"{figures[which]['records_per_s']:,.0f} records/s (median wall {wall:.2f} s of {len(rs)}: "
+                  f"{', '.join(format(r['wall_s'], '.2f') for r in rs)}), cpu {cpu:.1f} s "
+                  f"[loadavg before each run: {'; '.join(r['loadavg_before'] for r in rs)}]", flush=True)
+        j, m = figures[name], figures[twin]
+        print(f"({name} vs {twin}) messages / json: records/s {m['records_per_s'] / j['records_per_s']:.3f}x, "
+              f"bytes {m['bytes'] / j['bytes']:.3f}x, cpu {m['cpu_s'] / j['cpu_s']:.3f}x [loadavg now {loadavg()}]", flush=True)
+        print(json.dumps({"case": name, "json": j, "messages": m}), flush=True)
+
+
 def compile_sources() -> None:
     """Byte-compile trajprep's packages first, as installing a wheel does: an editable install has no
     ``.pyc`` files, and with ``PYTHONDONTWRITEBYTECODE`` set (as on this machine) every run would
@@ -298,6 +334,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeat", type=int, default=0, help="runs per case, the median reported (default: a 7, b 1)")
     parser.add_argument("--floor", action="store_true", help="also time a plain write+fdatasync of case b's bytes on the same disk")
     parser.add_argument("--goals", action="store_true", help="cases b, floor, bz and bzd in one run, with issue #23's goals (add ,full to --cases for the 600 s goal)")
+    parser.add_argument("--cpu-wait", type=float, default=None, metavar="S",
+                        help="--versus-messages: wait at most S seconds for quiet CPUs before a run (default: up to 120 s, as the disk)")
+    parser.add_argument("--versus-messages", action="store_true", help="each case against its --format messages twin, alternating: records per second of both (issue #29)")
     memory = parser.add_mutually_exclusive_group()
     memory.add_argument("--memory", action="store_true", help="a sampled memory run for every case, case full too")
     memory.add_argument("--no-memory", action="store_true", help="no memory runs: timings only")
@@ -316,6 +355,9 @@ def main(argv: list[str] | None = None) -> None:
         store = tmp / "store"
         subprocess.run([sys.executable, "-m", "trajprep", "ingest", "--out", str(store), "eth-ucy"], check=True, stdout=subprocess.DEVNULL)
     try:
+        if args.versus_messages:
+            versus_messages([c.strip() for c in args.cases.split(",")], store, args.jobs, args.repeat, args.cpu_wait)
+            return
         for name in args.cases.split(","):
             name = name.strip()
             repeat = args.repeat or (GOAL_REPEATS.get(name, 1) if args.goals else CASES[name]["repeat"])

@@ -338,6 +338,14 @@ def test_answer_parser_reads_every_assistant_turn_back(chat_exports: dict[str, P
 # --------------------------------------------------------------------------- options, errors
 
 
+def test_dry_run_plans_the_chat_files_and_writes_nothing(cli, eth_ucy_store: Path, tmp_path: Path) -> None:
+    """--dry-run with a chat form: the plan names the chat files (records as the JSON plan's), nothing is written."""
+    plan = export(cli, eth_ucy_store, tmp_path / "out", "--variants", "meter,pixel-multimodal", "--format", "prompt-completion", "--shards", "2", "--dry-run")
+    assert "eth-test-8-12-meter.prompt-completion.json: 181 records" in plan.stdout
+    assert "eth-test-8-12-pixel-multimodal.prompt-completion.json: 1,086 records" in plan.stdout and "nothing written" in plan.stdout
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
 def test_chat_options_are_refused_one_line(cli, eth_ucy_store: Path, tmp_path: Path) -> None:
     """Chat options without a chat format, an empty system prompt file: one line, exit 2, nothing written."""
     empty = tmp_path / "empty.txt"
