@@ -228,6 +228,8 @@ def save(trainer: Any, args: argparse.Namespace, count: LossTokenCount, seconds:
         "loss_first": logged[0][1] if logged else None,
         "loss_last": logged[-1][1] if logged else None,
         "losses": logged,
+        # the trainer's mean over the whole run (logged even when --logging-steps is above the steps)
+        "train_loss": next((float(e["train_loss"]) for e in trainer.state.log_history if "train_loss" in e), None),
         "loss_tokens": count.loss_tokens,
         "tokens": count.tokens,
         "loss_token_share": count.loss_tokens / count.tokens if count.tokens else None,
