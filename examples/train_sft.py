@@ -141,6 +141,8 @@ class LossTokenCount:
     loss_tokens: int = 0
     tokens: int = 0
     records: int = 0
+    trainable_parameters: int = 0  # with --lora: the adapter's only
+    parameters: int = 0
     batches: list[dict[str, Any]] = field(default_factory=list)
     keep: int = 0  # batches kept for inspection (tests decode their loss tokens)
 
@@ -199,6 +201,8 @@ def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0)
         peft_config = LoraConfig(r=args.lora_r, lora_alpha=args.lora_alpha, lora_dropout=0.0, target_modules="all-linear", task_type="CAUSAL_LM")
     trainer = SFTTrainer(model=model, args=config, train_dataset=dataset, processing_class=tokenizer, peft_config=peft_config)
     count = LossTokenCount(keep=keep_batches)
+    count.parameters = sum(p.numel() for p in trainer.model.parameters())
+    count.trainable_parameters = sum(p.numel() for p in trainer.model.parameters() if p.requires_grad)
     trainer.data_collator = CountingCollator(trainer.data_collator, count)
     return trainer, count
 
@@ -233,6 +237,8 @@ def save(trainer: Any, args: argparse.Namespace, count: LossTokenCount, seconds:
         "loss_tokens": count.loss_tokens,
         "tokens": count.tokens,
         "loss_token_share": count.loss_tokens / count.tokens if count.tokens else None,
+        "trainable_parameters": count.trainable_parameters,
+        "parameters": count.parameters,
         "seconds": round(seconds, 2),
     }
     # temporary name, fsync, rename: a killed run never leaves half a summary

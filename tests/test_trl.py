@@ -46,6 +46,18 @@ def train_sft():
     return module
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: the tiny model's matrices are too small to split, and on a shared 2-core machine
+    (two pytest workers) two threads waiting on each other made each step ~15x slower (measured)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def script():
     return train_sft()
@@ -156,10 +168,12 @@ def test_stream_set_epoch_draws_new_answers(script, eth_ucy_store: Path, tiny_mo
 
 
 def test_lora_adapter(script, corpus: Path, tiny_model: Path, tmp_path: Path) -> None:
-    """``--lora``: only the PEFT adapter's weights train (a few steps, finite loss, the loss still on
-    the answers only); OUT/adapter holds the adapter, OUT the merged model, whose logits are the
-    adapted model's."""
+    """``--lora``: a few steps train only a PEFT adapter (its tensors are all ``lora_`` ones, a fraction of
+    the model's parameters), the loss finite and still on the answers only; OUT/adapter holds the
+    adapter and OUT the merged model, whose logits are the base model's with the saved adapter."""
     import torch
+    from peft import PeftModel
+    from safetensors.torch import load_file
     from transformers import AutoModelForCausalLM
 
     trainer, summary, count = run_script(
@@ -167,22 +181,22 @@ def test_lora_adapter(script, corpus: Path, tiny_model: Path, tmp_path: Path) ->
         "--lora", "--lora-r", 4, "--limit", 4, "--batch-size", 2, "--max-steps", 4, "--logging-steps", 1, "--lr", "1e-2", keep=4,
     )
     assert summary["steps"] == 4 and all(math.isfinite(x) for _, x in summary["losses"])
-    trainable = {n for n, p in trainer.model.named_parameters() if p.requires_grad}
-    assert trainable and all("lora_" in n for n in trainable)
+    assert 0 < summary["trainable_parameters"] < 0.5 * summary["parameters"]
     records = [json.loads(line) for line in (corpus / "eth-test-8-12-meter.messages.json").read_text().splitlines()[:4]]
     rows = [t for b in count.batches[:2] for t in loss_texts(trainer.processing_class, b)]
     assert collections.Counter(rows) == collections.Counter(a + END_OF_TURN for a in answers(records, "messages"))
     out = tmp_path / "out"
-    assert (out / "adapter" / "adapter_config.json").is_file() and not (out / "adapter_config.json").exists()
+    adapter = load_file(out / "adapter" / "adapter_model.safetensors")
+    assert adapter and all("lora_" in k for k in adapter) and sum(v.numel() for v in adapter.values()) == summary["trainable_parameters"]
+    assert not (out / "adapter_config.json").exists()  # OUT loads as a plain model, not as an adapter
     merged = AutoModelForCausalLM.from_pretrained(out).eval()
-    batch = count.batches[0]
+    adapted = PeftModel.from_pretrained(AutoModelForCausalLM.from_pretrained(tiny_model), out / "adapter").eval()
+    base = AutoModelForCausalLM.from_pretrained(tiny_model).eval()
+    ids, mask = count.batches[0]["input_ids"], count.batches[0]["attention_mask"]
     with torch.no_grad():
-        adapted = trainer.model.eval()(input_ids=batch["input_ids"], attention_mask=batch["attention_mask"]).logits
-        plain = merged(input_ids=batch["input_ids"], attention_mask=batch["attention_mask"]).logits
-    assert torch.allclose(adapted, plain, atol=1e-4)
-    base = AutoModelForCausalLM.from_pretrained(tiny_model)
-    with torch.no_grad():
-        assert not torch.allclose(base(input_ids=batch["input_ids"]).logits, plain, atol=1e-4)
+        want = adapted(input_ids=ids, attention_mask=mask).logits
+        assert torch.allclose(merged(input_ids=ids, attention_mask=mask).logits, want, atol=1e-4)
+        assert not torch.allclose(base(input_ids=ids, attention_mask=mask).logits, want, atol=1e-4)
 
 
 def test_refusals(script, corpus: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -231,7 +245,7 @@ def test_doc_commands_run_as_written(tiny_model: Path, data_root: Path, tmp_path
         (bin_dir / name).chmod(0o755)
     env = {
         **os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
-        "TRAJPREP_DATA": str(data_root), "STEPS": "6", "HF_HOME": str(tmp_path / "hf"), "HF_HUB_OFFLINE": "1",
+        "TRAJPREP_DATA": str(data_root), "STEPS": "6", "OMP_NUM_THREADS": "1", "HF_HOME": str(tmp_path / "hf"), "HF_HUB_OFFLINE": "1",
     }
     run = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-4000:]
