@@ -35,6 +35,8 @@ END_OF_TURN = "<|im_end|>\n"
 FORMS = ("messages", "prompt-completion")
 # a few dozen steps over a few records: 6 epochs of 4 steps, each step 2 records
 LIMIT, BATCH, STEPS = 8, 2, 24
+# the stream loads the phase at each epoch's start: fewer, longer epochs (2 of 12 steps)
+STREAM_LIMIT = 24
 
 
 def train_sft():
@@ -141,8 +143,8 @@ def test_file_loss_is_exactly_the_answers(script, corpus: Path, tiny_model: Path
 
 @pytest.mark.parametrize("form", FORMS)
 def test_stream_set_epoch_draws_new_answers(script, eth_ucy_store: Path, tiny_model: Path, tmp_path: Path, form: str) -> None:
-    """From the store's stream (eth train, ``--augment sample``, the first 8 records of each epoch), 24
-    steps = 6 epochs: the trainer's ``set_epoch`` reaches the stream through TRL's maps, so epoch e's
+    """From the store's stream (eth train, ``--augment sample``, the first 24 records of each epoch), 24
+    steps = 2 epochs: the trainer's ``set_epoch`` reaches the stream through TRL's maps, so epoch e's
     batches carry, in order, exactly the answers ``CorpusStream(..., augment="sample", epoch=e)``
     draws (each + end of turn), and the epochs' answers differ; the loss is finite and falls."""
     from trajprep.corpus.chat import ChatForm
@@ -152,15 +154,15 @@ def test_stream_set_epoch_draws_new_answers(script, eth_ucy_store: Path, tiny_mo
 
     trainer, summary, count = run_script(
         script, tmp_path, "--store", eth_ucy_store, "--fold", "eth", "--variant", "meter", "--format", form, "--augment", "sample",
-        "--model", tiny_model, "--limit", LIMIT, "--batch-size", BATCH, "--max-steps", STEPS, "--logging-steps", 1, "--lr", "5e-3",
+        "--model", tiny_model, "--limit", STREAM_LIMIT, "--batch-size", BATCH, "--max-steps", STEPS, "--logging-steps", 1, "--lr", "5e-3",
     )
     check_run(summary, count, STEPS)
-    per_epoch = LIMIT // BATCH
+    per_epoch = STREAM_LIMIT // BATCH
     stream = CorpusStream(TrackStore.open(eth_ucy_store), "leave-one-out", "eth", "train", Variant.parse("meter"), augment="sample", chat=ChatForm(form))
     drawn = []
     for epoch in range(STEPS // per_epoch):
         stream.set_epoch(epoch)
-        records = [r for _, r in zip(range(LIMIT), stream.records())]
+        records = [r for _, r in zip(range(STREAM_LIMIT), stream.records())]
         rows = [t for b in count.batches[epoch * per_epoch:(epoch + 1) * per_epoch] for t in loss_texts(trainer.processing_class, b)]
         assert rows == [a + END_OF_TURN for a in answers(records, form)], f"epoch {epoch}"
         drawn.append(tuple(rows))
