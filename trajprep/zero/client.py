@@ -1,5 +1,10 @@
 """Run the zero-shot protocol against an OpenAI-compatible Chat Completions server (asyncio + httpx).
 
+This is trajprep's one client of a generation server: ``trajprep zero-shot run`` (:func:`run_targets`)
+and ``trajprep predict`` (:mod:`trajprep.predict`) both drive :func:`run_pool` and
+:class:`ChatClient`; the chat API (``messages``) or the completions API (``prompt``, ``api=
+"completions"``), ``n`` and other fields through ``extra``, every answer of a reply in ``choices``.
+
 - **Concurrency**: ``concurrency`` conversations in flight, each strictly sequential (a turn needs
   the previous reply); pedestrians are started in order.
 - **The spec's waits**: a failed call (an HTTP error, a timeout, a malformed body) is rule 1, a
@@ -61,6 +66,8 @@ MAX_REJECTED_CHARS = 4000    # a kept rejected reply is cut to this many charact
 # HTTP statuses that are the request's fault: the same request can never succeed
 REQUEST_ERRORS = (400, 401, 403, 404, 422)
 # a body saying the model is unknown, whatever its status (OpenAI, vLLM, Ollama, transformers serve)
+# the routes of the two OpenAI generation APIs (chat: messages in, message out; completions: text in, text out)
+APIS: dict[str, str] = {"chat": "/chat/completions", "completions": "/completions"}
 _MODEL_UNKNOWN = re.compile(
     r"model_not_found|model[^.\n]{0,120}?(?:does not exist|not found|is not served)|pinned to", re.IGNORECASE,
 )
@@ -90,6 +97,9 @@ class ClientOptions:
     max_tokens: int | None = None         # sent as max_tokens when set; None: the server's own limit (the paper's way)
     keep_rejected: int = 5                # rejected replies kept per pedestrian (rejected.jsonl); 0: none
     check_models: bool = True             # GET /v1/models once before the run
+    api: str = "chat"                     # "chat": POST /chat/completions (messages); "completions": POST /completions (prompt)
+    # what a run that stopped can say about resuming (the dump of zero-shot, the predictions of predict)
+    resume_hint: str = "finished conversations are in the dump: run the same command again to resume"
 
     def __post_init__(self) -> None:
         if not self.endpoint.startswith(("http://", "https://")):
@@ -100,15 +110,25 @@ class ClientOptions:
             raise ZeroShotError("the timeout must be positive and the wait scale not negative")
         if (self.max_tokens is not None and self.max_tokens < 1) or self.keep_rejected < 0:
             raise ZeroShotError("max_tokens must be positive and keep_rejected not negative")
+        if self.api not in APIS:
+            raise ZeroShotError(f"unknown API {self.api!r}; choose from {', '.join(APIS)}")
+
+    @property
+    def base(self) -> str:
+        """The endpoint without a trailing ``/chat/completions`` or ``/completions`` (either may be given)."""
+        base = self.endpoint.rstrip("/")
+        for route in APIS.values():
+            if base.endswith(route):
+                return base[: -len(route)]
+        return base
 
     @property
     def url(self) -> str:
-        base = self.endpoint.rstrip("/")
-        return base if base.endswith("/chat/completions") else base + "/chat/completions"
+        return self.base + APIS[self.api]
 
     @property
     def models_url(self) -> str:
-        return self.url[: -len("/chat/completions")] + "/models"
+        return self.base + "/models"
 
 
 @dataclass
@@ -134,11 +154,28 @@ class RunStats:
 
 
 @dataclass(frozen=True)
+class Choice:
+    """One generated answer of a reply (a reply to ``n`` > 1 has several)."""
+
+    content: str
+    finish_reason: str | None = None
+
+    @property
+    def cut(self) -> bool:
+        """The server stopped this answer at its token limit."""
+        return self.finish_reason == "length"
+
+
+@dataclass(frozen=True)
 class ChatResult:
+    """A reply: its first answer (``content``, ``finish_reason``: what the zero-shot protocol reads),
+    every answer (``choices``) and the server's token counts."""
+
     content: str
     prompt_tokens: int
     completion_tokens: int
     finish_reason: str | None = None
+    choices: tuple[Choice, ...] = ()
 
     @property
     def cut(self) -> bool:
@@ -202,8 +239,9 @@ def retry_after(headers: httpx.Headers, now: float | None = None) -> float | Non
 
 
 class ChatClient:
-    """One OpenAI-compatible endpoint: a call is a POST of ``model``, ``messages``, ``temperature``
-    (and ``max_tokens`` when set)."""
+    """One OpenAI-compatible endpoint: a call is a POST of ``model``, ``messages`` (or ``prompt``
+    for the completions API), ``temperature`` (and ``max_tokens`` when set, then any ``extra``
+    fields such as ``n``)."""
 
     def __init__(
         self, http: httpx.AsyncClient, options: ClientOptions, stats: RunStats, sleep: Sleep, rng: random.Random,
@@ -303,11 +341,19 @@ class ChatClient:
             fix = "check --model and the options sent (--max-tokens)"
         return EndpointError(f"{self.options.url}: HTTP {status} ({fix}): {self._show(server_message(response))}")
 
-    async def complete(self, messages: list[dict[str, str]], temperature: float, usage: dict[str, int]) -> ChatResult:
-        """One protocol call (429s repeated inside it); :class:`ApiFailure` when it fails."""
-        body: dict[str, object] = {"model": self.options.model, "messages": messages, "temperature": temperature}
+    async def complete(
+        self, messages: list[dict[str, str]] | str, temperature: float, usage: dict[str, int], *, extra: dict[str, object] | None = None,
+    ) -> ChatResult:
+        """One protocol call (429s repeated inside it); :class:`ApiFailure` when it fails.
+
+        ``messages``: the chat turns, or the prompt text of the completions API (``api="completions"``)."""
+        prompt_key = "messages" if self.options.api == "chat" else "prompt"
+        if isinstance(messages, str) != (prompt_key == "prompt"):
+            raise TypeError(f"the {self.options.api} API takes {'a prompt text' if prompt_key == 'prompt' else 'chat messages'}")
+        body: dict[str, object] = {"model": self.options.model, prompt_key: messages, "temperature": temperature}
         if self.options.max_tokens is not None:
             body["max_tokens"] = self.options.max_tokens
+        body.update(extra or {})
         limited = 0
         while True:
             self._take_request()
@@ -339,9 +385,10 @@ class ChatClient:
                 raise self._refused(response)
             if response.status_code >= 400:
                 raise ApiFailure(f"HTTP {response.status_code}: {self._show(server_message(response))}")
-            result = _chat_result(response)
+            result = _chat_result(response, self.options.api)
             if result is None:
-                raise ApiFailure(f"HTTP {response.status_code}: not a chat completion: {self._show(response.text)}")
+                what = "a chat completion" if self.options.api == "chat" else "a completion"
+                raise ApiFailure(f"HTTP {response.status_code}: not {what}: {self._show(response.text)}")
             self.consecutive_failures = 0
             self.succeeded = True
             usage["prompt_tokens"] += result.prompt_tokens
@@ -369,8 +416,7 @@ class ChatClient:
             )
         if self.consecutive_failures >= self.options.max_consecutive_failures:
             raise EndpointError(
-                f"{self.options.url}: {self.consecutive_failures} calls in a row failed (last: {reason}); "
-                "finished conversations are in the dump: run the same command again to resume"
+                f"{self.options.url}: {self.consecutive_failures} calls in a row failed (last: {reason}); {self.options.resume_hint}"
             )
 
     def announce_cut(self, result: ChatResult) -> None:
@@ -385,19 +431,29 @@ class ChatClient:
         )
 
 
-def _chat_result(response: httpx.Response) -> ChatResult | None:
+def _choice(choice: dict, api: str) -> Choice:
+    content = choice["message"].get("content") if api == "chat" else choice["text"]
+    finish = choice.get("finish_reason")
+    return Choice("" if content is None else str(content), None if finish is None else str(finish))
+
+
+def _chat_result(response: httpx.Response, api: str = "chat") -> ChatResult | None:
+    """The reply's answers in the server's ``index`` order (None: not a completion of ``api``)."""
     try:
         data = response.json()
-        choice = data["choices"][0]
-        message = choice["message"]
-        content = message.get("content")
+        raw = data["choices"]
+        if not raw:
+            return None
+        # a server may list choices out of order; their index says which is which
+        ordered = sorted(raw, key=lambda c: c.get("index", 0)) if len(raw) > 1 else raw
+        choices = tuple(_choice(c, api) for c in ordered)
         usage = data.get("usage") or {}
-        finish = choice.get("finish_reason")
         return ChatResult(
-            content="" if content is None else str(content),
+            content=choices[0].content,
             prompt_tokens=int(usage.get("prompt_tokens") or 0),
             completion_tokens=int(usage.get("completion_tokens") or 0),
-            finish_reason=None if finish is None else str(finish),
+            finish_reason=choices[0].finish_reason,
+            choices=choices,
         )
     except (ValueError, KeyError, IndexError, TypeError, AttributeError):
         return None
@@ -464,6 +520,56 @@ async def converse(target: Target, client: ChatClient, options: ClientOptions) -
     return record, kept_line
 
 
+Handle = Callable[[object, "ChatClient"], Awaitable[None]]
+
+
+async def run_pool(
+    items: Iterable[object],
+    handle: Handle,
+    options: ClientOptions,
+    stats: RunStats,
+    *,
+    sleep: Sleep = asyncio.sleep,
+    rng: random.Random | None = None,
+    transport: httpx.AsyncBaseTransport | None = None,
+    on_update: Callable[[RunStats, bool], None] | None = None,
+    on_event: Event | None = None,
+) -> RunStats:
+    """The one client loop of zero-shot and predict: ``handle(item, client)`` for every item,
+    ``concurrency`` at a time, items started in order, over one :class:`ChatClient` (the models
+    check first, when asked). ``handle`` records its item itself (durably, before it returns); a
+    spent request budget ends the worker quietly, and the first :class:`ZeroShotError` of any
+    worker ends the run (every item in flight is then not recorded)."""
+    rng = rng or random.Random()
+    queue: Iterator[object] = iter(items)
+    limits = httpx.Limits(max_connections=options.concurrency, max_keepalive_connections=options.concurrency)
+    # a proxy from the environment is for the outside world, not for a model served on this machine
+    local = httpx.URL(options.url).host in ("127.0.0.1", "localhost", "::1")
+    async with httpx.AsyncClient(timeout=httpx.Timeout(options.timeout_s), limits=limits, transport=transport, trust_env=not local) as http:
+        client = ChatClient(http, options, stats, sleep, rng, on_update, on_event)
+        if options.check_models:
+            await client.check_models()
+
+        async def worker() -> None:
+            for item in queue:  # one shared iterator: every item goes to exactly one worker
+                if stats.stopped:
+                    return
+                try:
+                    await handle(item, client)
+                except BudgetExhausted:
+                    return
+
+        try:
+            async with asyncio.TaskGroup() as group:
+                for _ in range(options.concurrency):
+                    group.create_task(worker())
+        except BaseExceptionGroup as failures:
+            # the first failure ends every conversation in flight; report it alone
+            first = next((e for e in failures.exceptions if isinstance(e, ZeroShotError)), failures.exceptions[0])
+            raise first from None
+    return stats
+
+
 async def run_async(
     targets: Iterable[Target],
     writer: DumpWriter,
@@ -479,41 +585,20 @@ async def run_async(
 ) -> RunStats:
     """Converse about every target (``concurrency`` at a time), appending each finished one (its
     rejected replies first, to ``rejected``)."""
-    rng = rng or random.Random()
-    queue: Iterator[Target] = iter(targets)
-    limits = httpx.Limits(max_connections=options.concurrency, max_keepalive_connections=options.concurrency)
-    # a proxy from the environment is for the outside world, not for a model served on this machine
-    local = httpx.URL(options.url).host in ("127.0.0.1", "localhost", "::1")
-    async with httpx.AsyncClient(timeout=httpx.Timeout(options.timeout_s), limits=limits, transport=transport, trust_env=not local) as http:
-        client = ChatClient(http, options, stats, sleep, rng, on_update, on_event)
-        if options.check_models:
-            await client.check_models()
 
-        async def worker() -> None:
-            for target in queue:  # one shared iterator: every target goes to exactly one worker
-                if stats.stopped:
-                    return
-                try:
-                    record, kept = await converse(target, client, options)
-                except BudgetExhausted:
-                    return
-                if kept is not None and rejected is not None:
-                    rejected.append(kept)
-                writer.append(record)
-                stats.done += 1
-                stats.gave_up += record.status == "gave_up"
-                if on_update:
-                    on_update(stats, True)
+    async def handle(target: Target, client: ChatClient) -> None:
+        record, kept = await converse(target, client, options)
+        if kept is not None and rejected is not None:
+            rejected.append(kept)
+        writer.append(record)
+        stats.done += 1
+        stats.gave_up += record.status == "gave_up"
+        if on_update:
+            on_update(stats, True)
 
-        try:
-            async with asyncio.TaskGroup() as group:
-                for _ in range(options.concurrency):
-                    group.create_task(worker())
-        except BaseExceptionGroup as failures:
-            # the first failure ends every conversation in flight; report it alone
-            first = next((e for e in failures.exceptions if isinstance(e, ZeroShotError)), failures.exceptions[0])
-            raise first from None
-    return stats
+    return await run_pool(
+        targets, handle, options, stats, sleep=sleep, rng=rng, transport=transport, on_update=on_update, on_event=on_event,  # type: ignore[arg-type]
+    )
 
 
 def run_targets(
