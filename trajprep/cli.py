@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "tokenizer": "tokenizer",
     "export": "export",
     "zero-shot": "zero_shot",
+    "predict": "predict",
     "data": "data_group",
     "tracks": "tracks_group",
     "store": "store_group",

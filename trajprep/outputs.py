@@ -44,7 +44,7 @@ LEDGER = ".trajprep-owned.json"
 LOCK = ".trajprep.lock"
 TMP_PREFIX = ".trajprep-tmp-"
 LEDGER_FORMAT = 1
-KINDS = ("store", "corpus", "tokenizer", "tracks")  # tracks: interchange files (trajprep tracks export)
+KINDS = ("store", "corpus", "tokenizer", "tracks", "predictions")  # tracks: interchange files (trajprep tracks export); predictions: trajprep predict
 
 
 class OwnershipError(TrajprepError):

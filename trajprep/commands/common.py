@@ -1,6 +1,10 @@
-"""Options shared by several commands."""
+"""Options and helpers shared by several commands."""
 
 from __future__ import annotations
+
+import os
+import re
+from collections.abc import Callable
 
 import click
 
@@ -28,3 +32,55 @@ def names(given: tuple[str, ...]) -> list[str]:
     ['eth', 'hotel', 'univ']
     """
     return list(dict.fromkeys(n.strip() for value in given for n in value.split(",") if n.strip()))
+
+
+_ENV_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def api_key_from_env(name: str) -> str | None:
+    """The API key in the environment variable ``name`` (None, said on stderr, when it is unset)."""
+    from trajprep.zero.errors import ZeroShotError
+
+    if not _ENV_NAME.fullmatch(name):
+        # never echo it: someone may have passed the key itself
+        raise ZeroShotError("--api-key-env takes the NAME of an environment variable (e.g. OPENAI_API_KEY), not a key")
+    api_key = os.environ.get(name) or None
+    if api_key is None:
+        click.echo(f"note: ${name} is not set: sending no API key", err=True)
+    return api_key
+
+
+class ClientProgress:
+    """Progress of a server client's run (zero-shot, predict) with its figures beside the counts
+    (trajprep.progress: a bar on a terminal, else a line per 10 % or 30 s)."""
+
+    def __init__(self, mode: str, stage: str, unit: str, postfix: Callable[[object], str]) -> None:
+        self.mode = mode
+        self.stage = stage
+        self.unit = unit
+        self.postfix = postfix
+        self._bar = None
+
+    def start(self, stats) -> None:
+        if self.mode != "off" and stats.todo:
+            from trajprep.progress import StageProgress
+
+            self._bar = StageProgress(self.stage, total=stats.todo, unit=self.unit, mode=self.mode)
+
+    def update(self, stats, finished: bool) -> None:
+        if self._bar is None:
+            return
+        self._bar.set_postfix(self.postfix(stats))
+        if finished:
+            self._bar.update(1)
+
+    def say(self, text: str) -> None:
+        """One line on stderr, above the bar when there is one."""
+        if self._bar is not None:
+            self._bar.write(text)
+        else:
+            click.echo(text, err=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()

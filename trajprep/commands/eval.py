@@ -80,29 +80,47 @@ def _resolve_corpus(corpus: str, corpus_file: str | None) -> Path:
 
 
 @eval_group.command("predictions")
-@click.argument("predictions", type=click.Path(dir_okay=False))
-@click.option("--corpus", required=True, type=click.Path(), help="Exported corpus file, or its directory (with --corpus-file).")
+@click.argument("predictions", type=click.Path())
+@click.option("--corpus", default=None, type=click.Path(), help="Exported corpus file, or its directory (with --corpus-file); not for a predict folder.")
 @click.option("--corpus-file", default=None, help="File name inside --corpus, e.g. eth-test-8-12-pixel-multimodal.json.")
 @click.option("--store", "store", type=click.Path(file_okay=False), default=None, help="Track store: homographies for pixel files.")
 @click.option("--coords", type=click.Choice(["auto", "meter", "pixel"]), default="auto", show_default=True, help="Coordinates of the corpus file (auto: from its name).")
 @click.option("--on-failure", type=click.Choice(["stop", "skip"]), default="stop", show_default=True, help="An unparsable or missing forecast counts as 'stops' (the paper) or is left out.")
 @click.option("--metre-truth", type=click.Path(dir_okay=False), default=None, help="Pixel corpus: score against the exact metres of this metre file of the same records (the paper's way).")
 @click.option("--best-of", type=int, default=BEST_OF, show_default=True, help="Use at most this many samples per record.")
+@click.option("--methods", default="stop,linear,kalman", show_default=True, help=f"A predict folder: baselines beside the model ({', '.join(BASELINES)}; empty: none).")
+@click.option("--markdown", is_flag=True, help="A predict folder: Markdown tables.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Also write the report as JSON.")
 def predictions(
     predictions: str,
-    corpus: str,
+    corpus: str | None,
     corpus_file: str | None,
     store: str | None,
     coords: str,
     on_failure: str,
     metre_truth: str | None,
     best_of: int,
+    methods: str,
+    markdown: bool,
     json_out: str | None,
 ) -> None:
-    """Score a JSONL of generated answers ({"id", "type", "prediction": sentence or [K sentences]})."""
+    """Score a JSONL of generated answers ({"id", "type", "prediction": sentence or [K sentences]}),
+    or a `trajprep predict` folder: every selection against its own corpus file, best of N per fold
+    and AVG beside the baselines."""
     from trajprep.eval.predictions import corpus_coords, load_corpus, load_predictions, scene_homographies, score_predictions
+    from trajprep.predict.score import is_predict_folder, score_folder
 
+    if is_predict_folder(Path(predictions)):
+        if corpus is not None or corpus_file is not None or store is not None or metre_truth is not None or coords != "auto":
+            raise TrajprepError(f"{predictions}: a predict folder names its corpus files; drop --corpus/--corpus-file/--store/--coords/--metre-truth")
+        scores = score_folder(Path(predictions), best_of=best_of, on_failure=on_failure, methods=_csv(methods) or ())
+        click.echo("\n\n".join(s.format(markdown=markdown) for s in scores))
+        if json_out:
+            write_text_atomic(Path(json_out), json.dumps({"predictions": str(predictions), "scores": [s.to_dict() for s in scores]}, indent=2) + "\n")
+            click.echo(f"wrote {json_out}")
+        return
+    if corpus is None:
+        raise TrajprepError(f"{predictions}: a predictions file is scored against --corpus (a file, or its directory with --corpus-file)")
     path = _resolve_corpus(corpus, corpus_file)
     kind = corpus_coords(path, coords)
     records = load_corpus(path)

@@ -5,13 +5,11 @@ Scoring is ``trajprep eval zero-shot DUMP``. See ``docs/zero-shot.md``.
 
 from __future__ import annotations
 
-import os
-import re
 from pathlib import Path
 
 import click
 
-from trajprep.commands.common import names, store_option
+from trajprep.commands.common import ClientProgress, api_key_from_env, names, store_option
 from trajprep.splits import SPLIT_HELP
 
 
@@ -50,40 +48,8 @@ def prompts(store: str, split: str, folds: tuple[str, ...], model: str | None, o
     click.echo(f"{total:,} conversations in {len(manifest['folds'])} fold(s) -> {out}")
 
 
-class _Bar:
-    """Progress over pedestrians, with requests and tokens beside the counts (trajprep.progress:
-    a bar on a terminal, else a line per 10 % or 30 s)."""
-
-    def __init__(self, mode: str) -> None:
-        self.mode = mode
-        self._bar = None
-
-    def start(self, stats) -> None:
-        if self.mode != "off" and stats.todo:
-            from trajprep.progress import StageProgress
-
-            self._bar = StageProgress("zero-shot", total=stats.todo, unit="ped", mode=self.mode)
-
-    def update(self, stats, finished: bool) -> None:
-        if self._bar is None:
-            return
-        self._bar.set_postfix(f"{stats.requests:,} req, {stats.tokens:,} tok, {stats.gave_up} gave up")
-        if finished:
-            self._bar.update(1)
-
-    def say(self, text: str) -> None:
-        """One line on stderr, above the bar when there is one."""
-        if self._bar is not None:
-            self._bar.write(text)
-        else:
-            click.echo(text, err=True)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()
-
-
-_ENV_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+def _bar(mode: str) -> ClientProgress:
+    return ClientProgress(mode, "zero-shot", "ped", lambda s: f"{s.requests:,} req, {s.tokens:,} tok, {s.gave_up} gave up")
 
 
 @zero_shot.command("run")
@@ -118,12 +84,7 @@ def run(
     from trajprep.zero.errors import ZeroShotError
     from trajprep.zero.targets import read_prompts
 
-    if not _ENV_NAME.fullmatch(api_key_env):
-        # never echo it: someone may have passed the key itself
-        raise ZeroShotError("--api-key-env takes the NAME of an environment variable (e.g. OPENAI_API_KEY), not a key")
-    api_key = os.environ.get(api_key_env) or None
-    if api_key is None:
-        click.echo(f"note: ${api_key_env} is not set: sending no API key", err=True)
+    api_key = api_key_from_env(api_key_env)
     source = Path(prompts_dir) if prompts_dir else Path(out)
     prompt_set = read_prompts(source)
     targets, counts = prompt_targets(prompt_set, names(folds) or None, limit)
@@ -136,7 +97,7 @@ def run(
     notes: list[str] = []
     from trajprep.progress import progress_mode
 
-    bar = _Bar(progress_mode(progress, quiet))
+    bar = _bar(progress_mode(progress, quiet))
 
     def started(stats) -> None:
         for note in notes:

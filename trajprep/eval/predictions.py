@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trajprep.corpus.chat import ChatFormError, assistant_content
 from trajprep.eval.answers import ANSWER_TYPES, IMAGE_SCALE, AnswerError, parse_answer
 from trajprep.errors import InputFormatError, StoreError, TrajprepError
 from trajprep.eval.metrics import BEST_OF, ade_fde, best_of_k
@@ -81,11 +82,14 @@ def _read_jsonl(path: Path) -> list[tuple[int, dict]]:
 
 
 def load_corpus(path: Path) -> CorpusRecords:
-    """Read an exported corpus file (JSON Lines with ``id, type, scene, obs_traj, pred_traj, forecast``)."""
+    """Read an exported corpus file (JSON Lines with ``id, type, scene, obs_traj, pred_traj`` and the
+    answer: ``forecast``, or the assistant turn of a chat form, ``messages`` / ``completion``)."""
     path = Path(path)
     grouped: dict[str, list[tuple[int, dict]]] = {}
     for line_no, obj in _read_jsonl(path):
-        missing = [k for k in ("id", "type", "scene", "obs_traj", "pred_traj", "forecast") if k not in obj]
+        missing = [k for k in ("id", "type", "scene", "obs_traj", "pred_traj") if k not in obj]
+        if not any(k in obj for k in ("forecast", "messages", "completion")):
+            missing.append("forecast")
         if missing:
             raise InputFormatError(path, line_no, sorted(obj)[:8], f"corpus record lacks {', '.join(missing)}")
         grouped.setdefault(obj["type"], []).append((line_no, obj))
@@ -104,7 +108,10 @@ def load_corpus(path: Path) -> CorpusRecords:
         if len(set(ids[kind].tolist())) != ids[kind].size:
             raise InputFormatError(path, None, kind, "duplicate record ids")
         scene[kind] = np.array([o["scene"] for _, o in rows], dtype=object)
-        answer[kind] = [o["forecast"] for _, o in rows]
+        try:
+            answer[kind] = [assistant_content(o) for _, o in rows]
+        except ChatFormError as exc:
+            raise InputFormatError(path, None, kind, str(exc)) from None
     return CorpusRecords(path, ids, scene, obs, pred, answer)
 
 

@@ -79,8 +79,7 @@ class DumpRecord:
     def to_line(self) -> str:
         """The dump line: the record's JSON and, last, ``line_sha256`` (of the JSON without it), so
         that a changed digit in a reply or a sample is found on reading (:func:`read_dump`)."""
-        body = json.dumps(self.to_dict(), ensure_ascii=False)
-        return body[:-1] + f', "{LINE_DIGEST}": "{hashlib.sha256(body.encode()).hexdigest()}"}}\n'
+        return line_with_digest(self.to_dict())
 
 
 def record_from_dict(d: dict, path: Path | str, line: int | None) -> DumpRecord:
@@ -109,22 +108,20 @@ class TornTail:
         return f"{path}: {action} a torn last line ({self.size} bytes, from an interrupted run); that pedestrian is not in the dump"
 
 
-def read_dump(path: Path) -> tuple[list[DumpRecord], TornTail | None]:
-    """Every record of a dump, in file order, and the torn last line if there is one.
-
-    The last line is torn when it lacks its newline or does not parse; a bad line anywhere else, or a
-    pedestrian twice, is an :class:`InputFormatError` naming the line."""
+def iter_json_lines(path: Path, torn_out: list[TornTail], what: str = "the file") -> Iterator[tuple[int, dict]]:
+    """``(line number, object)`` of each line of an appended JSON Lines file (zero-shot's dump,
+    predict's predictions), in order, read lazily (so a caller's check of a line comes before the
+    next line is read). A missing file has none. The last line is torn when it lacks its newline or
+    does not parse: it is not yielded, and its :class:`TornTail` goes to ``torn_out``; a bad line
+    anywhere else is an :class:`InputFormatError` naming the line."""
     try:
         data = Path(path).read_bytes()
     except FileNotFoundError:
-        return [], None
+        return
     except OSError as exc:
-        raise ZeroShotError(f"{path}: cannot read the dump: {exc.strerror or exc}") from None
-    records: list[DumpRecord] = []
-    seen: dict[str, int] = {}
+        raise ZeroShotError(f"{path}: cannot read {what}: {exc.strerror or exc}") from None
     offset = 0
     line_no = 0
-    torn = None
     while offset < len(data):
         end = data.find(b"\n", offset)
         chunk = data[offset:] if end == -1 else data[offset:end]
@@ -135,24 +132,43 @@ def read_dump(path: Path) -> tuple[list[DumpRecord], TornTail | None]:
             value = json.loads(chunk.decode("utf-8"))
         except ValueError as exc:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
             if end == -1 or end == len(data) - 1:
-                torn = TornTail(offset, len(data) - offset)  # what a kill mid-write leaves
-                break
+                torn_out.append(TornTail(offset, len(data) - offset))  # what a kill mid-write leaves
+                return
             raise InputFormatError(path, line_no, chunk[:80].decode("utf-8", "replace"), f"not a JSON line ({exc})") from None
         if not isinstance(value, dict):
             raise InputFormatError(path, line_no, chunk[:80].decode("utf-8", "replace"), "not a JSON object")
+        yield line_no, value
+        offset = end + 1
+
+
+def read_dump(path: Path) -> tuple[list[DumpRecord], TornTail | None]:
+    """Every record of a dump, in file order, and the torn last line if there is one.
+
+    The last line is torn when it lacks its newline or does not parse; a bad line anywhere else, or a
+    pedestrian twice, is an :class:`InputFormatError` naming the line."""
+    records: list[DumpRecord] = []
+    seen: dict[str, int] = {}
+    torn: list[TornTail] = []
+    for line_no, value in iter_json_lines(path, torn, "the dump"):
         recorded = value.pop(LINE_DIGEST, None)
         record = record_from_dict(value, path, line_no)  # a line of the wrong shape says what is wrong
-        _check_line(value, recorded, path, line_no)
+        check_line_digest(value, recorded, path, line_no)
         cid = record.target.custom_id
         if cid in seen:
             raise InputFormatError(path, line_no, cid, f"pedestrian already recorded on line {seen[cid]}")
         seen[cid] = line_no
         records.append(record)
-        offset = end + 1
-    return records, torn
+    return records, (torn[0] if torn else None)
 
 
-def _check_line(value: dict, recorded: str | None, path: Path, line_no: int) -> None:
+def line_with_digest(value: dict) -> str:
+    """The JSON line of ``value`` with, last, ``line_sha256`` of the JSON without it, so that a changed
+    digit is found on reading (:func:`check_line_digest`)."""
+    body = json.dumps(value, ensure_ascii=False)
+    return body[:-1] + f', "{LINE_DIGEST}": "{hashlib.sha256(body.encode()).hexdigest()}"}}\n'
+
+
+def check_line_digest(value: dict, recorded: str | None, path: Path, line_no: int, fix: str | None = None) -> None:
     """A line written with a ``line_sha256`` (``recorded``) must still match it (lines without one —
     an older trajprep's, or imported by hand — are taken as they are)."""
     if recorded is None:
@@ -161,7 +177,7 @@ def _check_line(value: dict, recorded: str | None, path: Path, line_no: int) -> 
     if hashlib.sha256(body.encode()).hexdigest() != recorded:
         raise DamagedFileError(
             f"{path}:{line_no}", f"the line does not match its {LINE_DIGEST}",
-            "remove that line: a resumed `trajprep zero-shot run` with the same --out asks that pedestrian again",
+            fix or "remove that line: a resumed `trajprep zero-shot run` with the same --out asks that pedestrian again",
         )
 
 
@@ -184,6 +200,8 @@ class DumpWriter:
             fsync_dir(self.path.parent)  # the file's name is durable too
 
     def append(self, record: DumpRecord) -> None:
+        """Write ``record.to_line()`` (a :class:`DumpRecord`, or any line-writing record such as
+        predict's) durably."""
         self._file.write(record.to_line())
         self._file.flush()
         os.fsync(self._file.fileno())

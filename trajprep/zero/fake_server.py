@@ -56,6 +56,18 @@ class FakeRequest:
     index: int                      # arrival order, from 0
     body: dict
     authorization: str | None
+    route: str = "chat"             # "chat": /chat/completions; "completions": /completions (a prompt text)
+
+    @property
+    def prompt(self) -> str:
+        """The prompt text of a completions request."""
+        return str(self.body.get("prompt") or "")
+
+    @property
+    def n(self) -> int:
+        """The choices asked for (``n``, default 1)."""
+        n = self.body.get("n", 1)
+        return n if isinstance(n, int) and not isinstance(n, bool) and n > 0 else 1
 
     @property
     def messages(self) -> list[dict]:
@@ -101,6 +113,7 @@ class FakeResponse:
     body: bytes | None = None
     drop: bool = False              # close the connection without a response
     finish_reason: str = "stop"     # "length": the reply was cut at the token limit
+    more: tuple[tuple[str, str], ...] = ()   # further choices (content, finish_reason): a reply to n > 1
 
 
 Script = Callable[[FakeRequest], FakeResponse]
@@ -176,7 +189,8 @@ class _Handler(BaseHTTPRequestHandler):
     def do_POST(self) -> None:  # noqa: N802 (http.server's naming)
         fake = self.server.fake
         length = int(self.headers.get("Content-Length") or 0)
-        if not self.path.rstrip("/").endswith("/chat/completions") or not 0 < length <= MAX_BODY_BYTES:
+        route = "chat" if self.path.rstrip("/").endswith("/chat/completions") else "completions"
+        if not self.path.rstrip("/").endswith("/completions") or not 0 < length <= MAX_BODY_BYTES:
             self._send(404 if length else 400, b'{"error": {"message": "POST a chat completion to /v1/chat/completions"}}')
             return
         try:
@@ -192,7 +206,7 @@ class _Handler(BaseHTTPRequestHandler):
                 refuse = True
             else:
                 refuse = False
-                request = FakeRequest(index, body, self.headers.get("Authorization"))
+                request = FakeRequest(index, body, self.headers.get("Authorization"), route)
                 fake.state.log.append(request)
         if refuse:
             self._send(503, b'{"error": {"message": "the fake server\'s request budget is spent"}}')
@@ -215,7 +229,9 @@ class _Handler(BaseHTTPRequestHandler):
             self._send(response.status, response.body, response.headers)
             return
         content = response.content
-        usage = {"prompt_tokens": prompt_tokens(request.messages), "completion_tokens": count_tokens(content or "")}
+        answers = ((content, response.finish_reason), *response.more)
+        prompt = prompt_tokens(request.messages) if request.route == "chat" else count_tokens(request.prompt)
+        usage = {"prompt_tokens": prompt, "completion_tokens": sum(count_tokens(text or "") for text, _ in answers)}
         usage["total_tokens"] = usage["prompt_tokens"] + usage["completion_tokens"]
         if response.status == 200:
             with fake.state.lock:
@@ -223,7 +239,11 @@ class _Handler(BaseHTTPRequestHandler):
                 fake.state.completion_tokens += usage["completion_tokens"]
             payload = {
                 "id": f"chatcmpl-fake-{request.index}", "object": "chat.completion", "created": 0, "model": request.body.get("model"),
-                "choices": [{"index": 0, "message": {"role": "assistant", "content": content}, "finish_reason": response.finish_reason}],
+                "choices": [
+                    {"index": i, "message": {"role": "assistant", "content": text}, "finish_reason": finish} if request.route == "chat"
+                    else {"index": i, "text": text, "finish_reason": finish}
+                    for i, (text, finish) in enumerate(answers)
+                ],
                 "usage": usage,
             }
         else:
