@@ -21,17 +21,12 @@ leaves nothing that blocks the corrected command.
 from __future__ import annotations
 
 import json
-import os
-import socket
-import string
-import subprocess
-import sys
 import time
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pytest
+from tiny_served import EOS, build_bigram_model, serve, wait_healthy
 
 from trajprep.zero.protocol import HINTS, TURNS, Conversation
 
@@ -44,48 +39,8 @@ STARTUP_S = 120         # the server must answer /health within this (15 s on 2 
 
 def build_model(root: Path) -> Path:
     """The tiny Llama and its tokenizer, saved as a local model directory."""
-    import torch
-    from tokenizers import Tokenizer, decoders, models
-    from transformers import AddedToken, LlamaConfig, LlamaForCausalLM, PreTrainedTokenizerFast
-
-    chars = [c for c in string.printable if c not in "\t\r\x0b\x0c"]
-    vocab = {t: i for i, t in enumerate(["<unk>", "<s>", "</s>", *chars])}
-    core = Tokenizer(models.BPE(vocab=vocab, merges=[], unk_token="<unk>"))  # no merges: one token a character
-    core.decoder = decoders.Fuse()
-    tokenizer = PreTrainedTokenizerFast(tokenizer_object=core, unk_token="<unk>", bos_token="<s>", eos_token="</s>")
-    tokenizer.add_tokens([AddedToken(VALID, normalized=False), AddedToken(CUT, normalized=False)])
-    # the conversation's texts one after the other: the last character of the prompt picks the reply
-    tokenizer.chat_template = "{% for m in messages %}{{ m['content'] }}{% endfor %}"
-    torch.manual_seed(0)
-    config = LlamaConfig(
-        vocab_size=len(tokenizer), hidden_size=16, intermediate_size=32, num_hidden_layers=1, num_attention_heads=2,
-        num_key_value_heads=2, max_position_embeddings=8192, bos_token_id=1, eos_token_id=2, pad_token_id=0, tie_word_embeddings=False,
-    )
-    model = LlamaForCausalLM(config)
-    ids = tokenizer.convert_tokens_to_ids
-    rows = [ids("]"), ids("."), ids(VALID), ids(CUT)]
-    with torch.no_grad():
-        layer = model.model.layers[0]
-        layer.self_attn.o_proj.weight.zero_()   # the layer adds nothing to the residual: logits = f(last token)
-        layer.mlp.down_proj.weight.zero_()
-        embed, head = model.model.embed_tokens.weight, model.lm_head.weight
-        embed[rows] = 0.0
-        for axis, row in enumerate(rows):
-            embed[row, axis] = 1.0
-        head.zero_()
-        head[ids(CUT), 0] = head[ids(CUT), 3] = 40.0   # "]" -> "la ", "la " -> "la "
-        head[ids(VALID), 1] = 40.0                     # "." -> the valid reply
-        head[2, 2] = 40.0                              # the valid reply -> </s>
-    out = root / "tiny-llama"
-    model.save_pretrained(out)
-    tokenizer.save_pretrained(out)
-    return out
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    # "]" -> "la ", "la " -> "la ", "." -> the valid reply, the valid reply -> </s>
+    return build_bigram_model(root / "tiny-llama", [VALID, CUT], {"]": CUT, ".": VALID, VALID: EOS, CUT: CUT})
 
 
 @pytest.fixture(scope="module")
@@ -94,23 +49,8 @@ def server_process(tmp_path_factory: pytest.TempPathFactory):
     answering: the prompts are built meanwhile); stopped after the module."""
     root = tmp_path_factory.mktemp("serve")
     model = build_model(root)
-    port = free_port()
-    env = {**os.environ, "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1", "HF_HOME": str(root / "hf-home"), "NO_PROXY": "127.0.0.1"}
-    with open(root / "serve.log", "w") as log:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "transformers.cli.transformers", "serve", str(model), "--host", "127.0.0.1", "--port", str(port),
-             "--device", "cpu", "--log-level", "warning"],
-            stdout=log, stderr=subprocess.STDOUT, env=env,
-        )
-    try:
-        yield proc, model, f"http://127.0.0.1:{port}", root / "serve.log"
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=15)
+    with serve(model, root) as (proc, url, log):
+        yield proc, model, url, log
 
 
 @pytest.fixture(scope="module")
@@ -124,18 +64,7 @@ def eth_prompts(server_process, tmp_path_factory: pytest.TempPathFactory, eth_uc
 def served(server_process, eth_prompts: Path) -> tuple[Path, str]:
     """The model directory and the endpoint, once the server answers ``/health`` (bounded wait)."""
     proc, model, url, log = server_process
-    deadline = time.monotonic() + STARTUP_S
-    while True:
-        if proc.poll() is not None:
-            raise AssertionError(f"transformers serve exited ({proc.returncode}):\n{log.read_text()[-3000:]}")
-        try:
-            if httpx.get(url + "/health", timeout=2.0, trust_env=False).status_code == 200:
-                return model, url + "/v1"
-        except httpx.HTTPError:
-            pass
-        if time.monotonic() > deadline:
-            raise AssertionError(f"transformers serve did not answer within {STARTUP_S} s:\n{log.read_text()[-3000:]}")
-        time.sleep(0.25)
+    return model, wait_healthy(proc, url, log, STARTUP_S)
 
 
 def read_jsonl(path: Path) -> list[dict]:

@@ -189,8 +189,8 @@ async def answer_item(
             extra["n"] = want
         try:
             result = await client.complete(payload, options.temperature, usage, extra=extra)
-        except EndpointError:
-            if not (asked_n and state.n_ok is None):
+        except EndpointError as exc:
+            if not (asked_n and state.n_ok is None and exc.status in (400, 422)):
                 raise
             # a server that refuses n > 1 (e.g. "n must be 1"): one answer per request from now on;
             # if it was not about n, the same request without n fails the same way and ends the run

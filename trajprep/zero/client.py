@@ -339,7 +339,9 @@ class ChatClient:
             fix = "check --endpoint (the base URL, e.g. http://127.0.0.1:8000/v1) and --model"
         else:
             fix = "check --model and the options sent (--max-tokens)"
-        return EndpointError(f"{self.options.url}: HTTP {status} ({fix}): {self._show(server_message(response))}")
+        error = EndpointError(f"{self.options.url}: HTTP {status} ({fix}): {self._show(server_message(response))}")
+        error.status = status  # predict tells a refused n (400/422) from other refusals
+        return error
 
     async def complete(
         self, messages: list[dict[str, str]] | str, temperature: float, usage: dict[str, int], *, extra: dict[str, object] | None = None,

@@ -11,3 +11,5 @@ class ZeroShotError(TrajprepError):
 
 class EndpointError(ZeroShotError):
     """The endpoint cannot serve this run (refused, unreachable, out of quota): the run stops."""
+
+    status: int | None = None   # the HTTP status of a refused request, when there was one
