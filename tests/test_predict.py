@@ -199,3 +199,16 @@ def test_a_folder_not_written_by_trajprep_is_refused(corpora, tmp_path: Path, cl
         result = predict(cli, corpora["messages"], server, out, "--limit", "1", check=False)
         assert server.count == 0
     assert result.returncode == 2 and "not written by trajprep" in result.stderr and (out / "notes.txt").read_text() == "keep me"
+
+
+def test_a_changed_digit_in_a_predictions_line_is_named(corpora, tmp_path: Path, cli) -> None:
+    """A finished line whose answer text changed (still valid JSON) no longer matches its
+    line_sha256: the resumed run names the file and line (exit 2) instead of trusting it."""
+    out = tmp_path / "pred"
+    with FakeChatServer(honouring) as server:
+        predict(cli, corpora["messages"], server, out, "--limit", "2", "--samples", "2")
+        path = out / "eth-test-meter.jsonl"
+        first, second = path.read_text().splitlines(keepends=True)
+        path.write_text(first + second.replace("(1.00, 2.00)", "(1.00, 2.01)", 1))
+        result = predict(cli, corpora["messages"], server, out, "--limit", "3", "--samples", "2", check=False)
+    assert result.returncode == 2 and f"{path}:2: damaged (the line does not match its line_sha256)" in result.stderr

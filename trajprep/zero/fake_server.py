@@ -1,8 +1,9 @@
 """A scripted OpenAI-compatible Chat Completions server on 127.0.0.1, for tests, dry runs and costs.
 
-A *script* maps each request (:class:`FakeRequest`: the body, which turn, which pedestrian) to a
-:class:`FakeResponse` (a reply text and its ``finish_reason``, or a status, headers, a delay, a raw
-body, a dropped connection). ``GET /v1/models`` lists ``models`` (404 when None: a server without
+A *script* maps each request (:class:`FakeRequest`: the body, which turn, which pedestrian; the
+route, ``/chat/completions`` or ``/completions``) to a :class:`FakeResponse` (a reply text and its
+``finish_reason``, further choices for ``n`` > 1, or a status, headers, a delay, a raw body, a
+dropped connection). ``GET /v1/models`` lists ``models`` (404 when None: a server without
 the listing). The server counts requests and tokens; it refuses to serve more than
 ``max_requests`` (503: a client looping forever cannot hang a test) and can die after a number of
 requests (``die_after``: the listening socket closes, as a crashed server's does).
