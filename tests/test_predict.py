@@ -56,7 +56,7 @@ def test_chat_requests_are_the_trained_turns_and_eval_scores_the_folder(corpora,
     """A messages corpus: each request is the record's system and user turns exactly as exported
     (the training system prompt from the manifest), n=20 answered in one request per record; two
     folds in one --out; `eval predictions OUT` scores best of 20 per fold and AVG beside the
-    baselines, on the records asked (--limit)."""
+    baselines, on the records asked (--limit); a single file scores against the chat corpus file."""
     out = tmp_path / "pred"
     exported = {r["id"]: r for r in read_jsonl(corpora["messages"] / "eth-test-8-12-meter.messages.json")}
     with FakeChatServer(honouring, models=("m",)) as server:
@@ -82,6 +82,11 @@ def test_chat_requests_are_the_trained_turns_and_eval_scores_the_folder(corpora,
     assert score["table"]["targets"] == {"eth": 5, "hotel": 5}
     assert set(score["table"]["methods"]) == {"m (best of 20)", "stop", "linear", "kalman"}
     assert score["reports"]["eth"]["types"]["forecast"]["missing"] == 0
+    # one file against the chat corpus file itself (its answers are the assistant turns): every
+    # record of the file, those not asked missing
+    single = cli("eval", "predictions", out / "eth-test-meter.jsonl", "--corpus", corpora["messages"],
+                 "--corpus-file", "eth-test-8-12-meter.messages.json")
+    assert "forecast    records 181, predicted 5, samples 100, parse failures 0, missing 176" in single.stdout
 
 
 def test_json_corpus_builds_the_chat_form_export_would_write(corpora, tmp_path: Path, cli) -> None:
@@ -212,3 +217,35 @@ def test_a_changed_digit_in_a_predictions_line_is_named(corpora, tmp_path: Path,
         path.write_text(first + second.replace("(1.00, 2.00)", "(1.00, 2.01)", 1))
         result = predict(cli, corpora["messages"], server, out, "--limit", "3", "--samples", "2", check=False)
     assert result.returncode == 2 and f"{path}:2: damaged (the line does not match its line_sha256)" in result.stderr
+
+
+def test_a_server_refusing_n_is_asked_one_answer_per_request(corpora, tmp_path: Path, cli) -> None:
+    """A server answering HTTP 400 to n > 1 (as some do: "n must be 1") is asked again without n,
+    by every record in flight, and the run goes on one answer per request; off a terminal the
+    progress comes as plain lines on stderr."""
+    def script(request: FakeRequest) -> FakeResponse:
+        if "n" in request.body:
+            return FakeResponse("'n' must be 1 for this model", status=400)
+        return FakeResponse(answer_text())
+
+    with FakeChatServer(script) as server:
+        result = cli("predict", "--corpus", corpora["messages"], "--fold", "eth", "--variant", "meter", "--endpoint", server.url,
+                     "--model", "m", "--out", tmp_path / "pred", "--limit", "4", "--samples", "3", "--concurrency", "4", "--wait-scale", "0")
+        refused = sum("n" in r.body for r in server.requests)
+    assert "4 records answered (12 answers)" in result.stdout and "answers: 12 valid" in result.stdout
+    assert "n: not honoured" in result.stdout and result.stderr.count("refused n=3") == 1 and 1 <= refused <= 4
+    assert f"{12 + refused} requests" in result.stdout
+    assert "predict: started, 0/4 rec" in result.stderr and "predict: done, 4 rec" in result.stderr
+
+
+def test_a_compressed_selection_is_refused(eth_ucy_store: Path, tmp_path: Path, cli) -> None:
+    """predict reads plain single files: a gzip export of the selection is refused with what to do
+    (exit 2, no request, no folder)."""
+    corpus = tmp_path / "gz"
+    cli("export", "--store", eth_ucy_store, "--split", "leave-one-out", "--folds", "eth", "--phases", "test", "--variants", "meter",
+        "--compress", "gzip", "--out", corpus)
+    with FakeChatServer(honouring) as server:
+        result = predict(cli, corpus, server, tmp_path / "pred", check=False)
+        assert server.count == 0
+    assert result.returncode == 2 and "compressed gzip" in result.stderr and "without --shards/--compress" in result.stderr
+    assert not (tmp_path / "pred").exists()

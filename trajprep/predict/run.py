@@ -190,13 +190,15 @@ async def answer_item(
         try:
             result = await client.complete(payload, options.temperature, usage, extra=extra)
         except EndpointError as exc:
-            if not (asked_n and state.n_ok is None and exc.status in (400, 422)):
+            # n not known to work (another record's request may have found it refused meanwhile)
+            if not (asked_n and state.n_ok is not True and exc.status in (400, 422)):
                 raise
             # a server that refuses n > 1 (e.g. "n must be 1"): one answer per request from now on;
             # if it was not about n, the same request without n fails the same way and ends the run
+            if state.n_ok is None:
+                client.event(f"note: {client.options.url} refused n={want} ({exc}): asking one answer per request")
             state.n_ok = False
             stats.n_honoured = False
-            client.event(f"note: {client.options.url} refused n={want}: asking one answer per request")
             continue
         except ApiFailure as exc:
             client.notify()
