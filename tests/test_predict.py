@@ -249,3 +249,17 @@ def test_a_compressed_selection_is_refused(eth_ucy_store: Path, tmp_path: Path, 
         assert server.count == 0
     assert result.returncode == 2 and "compressed gzip" in result.stderr and "without --shards/--compress" in result.stderr
     assert not (tmp_path / "pred").exists()
+
+
+def test_a_trial_run_is_continued_by_a_larger_limit(corpora, tmp_path: Path, cli) -> None:
+    """--limit 2 then --limit 4 in the same --out: the second run asks only records 2 and 3, and
+    the folder is scored on the 4 records."""
+    out = tmp_path / "pred"
+    with FakeChatServer(honouring) as server:
+        predict(cli, corpora["messages"], server, out, "--limit", "2", "--samples", "2")
+        server.reset()
+        more = predict(cli, corpora["messages"], server, out, "--limit", "4", "--samples", "2")
+        assert server.count == 2
+    assert "2 records already in eth-test-meter.jsonl, 2 to run" in more.stderr
+    assert sorted(d["id"] for d in read_jsonl(out / "eth-test-meter.jsonl")) == [0, 1, 2, 3]
+    assert "targets: eth 4" in cli("eval", "predictions", out).stdout

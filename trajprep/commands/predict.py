@@ -59,7 +59,7 @@ def predict(
     source = find_corpus_file(Path(corpus), selection, request_format)
     form = request_form(source, request_format, chat_framing, read_system_prompt(system_prompt) if system_prompt is not None else None)
     options = PredictOptions(format=request_format, samples=samples, temperature=temperature, top_p=top_p, limit=limit)
-    items, counts = read_items(source, request_format, form, limit)
+    items, counts, known = read_items(source, request_format, form, limit)
     client = ClientOptions(
         endpoint=endpoint, model=model, api_key=api_key, concurrency=concurrency, max_requests=max_requests, timeout_s=timeout_s,
         wait_scale=wait_scale, max_consecutive_failures=max_consecutive_failures, max_tokens=max_tokens, keep_rejected=0,
@@ -85,7 +85,7 @@ def predict(
 
     try:
         stats = run_selection(
-            items, counts, Path(out), selection, source, options, client, form_info=form_info,
+            items, counts, known, Path(out), selection, source, options, client, form_info=form_info,
             protected={"the corpus": Path(corpus)}, on_start=started, on_update=bar.update, on_event=bar.say, notes=notes,
         )
     finally:

@@ -206,9 +206,11 @@ def request_form(source: CorpusFile, format: str, framing: str | None, system_pr
         raise PredictError(str(exc)) from None
 
 
-def read_items(source: CorpusFile, format: str, form: chat.ChatForm | None, limit: int | None = None) -> tuple[list[Item], dict[str, int]]:
-    """Every record's :class:`Item` in file order (the first ``limit`` of each type), and how many
-    records of each type the file holds."""
+def read_items(
+    source: CorpusFile, format: str, form: chat.ChatForm | None, limit: int | None = None,
+) -> tuple[list[Item], dict[str, int], set[tuple[str, int]]]:
+    """Every record's :class:`Item` in file order (the first ``limit`` of each type), how many
+    records of each type the file holds, and all their ``(type, id)``."""
     items: list[Item] = []
     counts: dict[str, int] = {}
     seen: set[tuple[str, int]] = set()
@@ -234,4 +236,4 @@ def read_items(source: CorpusFile, format: str, form: chat.ChatForm | None, limi
             items.append(Item(kind, rid, record_prompt(record, source, format, form, line)))
     if not items:
         raise PredictError(f"{source.path}: no records")
-    return items, counts
+    return items, counts, seen

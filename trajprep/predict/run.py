@@ -29,7 +29,7 @@ import asyncio
 import json
 import random
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -136,8 +136,9 @@ def selection_record(
     }
 
 
-# what must be the same for a resumed selection to add to its file
-_BINDING = ("corpus_sha256", "model", "api", "max_tokens", "format", "samples", "temperature", "top_p", "limit", "chat")
+# what must be the same for a resumed selection to add to its file (not --limit: a trial run of the
+# first records is continued by the whole one)
+_BINDING = ("corpus_sha256", "model", "api", "max_tokens", "format", "samples", "temperature", "top_p", "chat")
 
 
 def read_run(out: OutputDir) -> dict:
@@ -159,7 +160,6 @@ class PredictStats(RunStats):
 
     answers: int = 0
     n_honoured: bool | None = None           # whether the server answered n choices (None: not asked yet)
-    records_by_type: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -231,6 +231,7 @@ async def answer_item(
 def run_selection(
     items: list[Item],
     counts: dict[str, int],
+    known: set[tuple[str, int]],
     out: Path,
     selection: Selection,
     source: CorpusFile,
@@ -248,17 +249,20 @@ def run_selection(
     on_event: Event | None = None,
     notes: list[str] | None = None,
 ) -> PredictStats:
-    """Answer every item not yet in ``out``'s predictions file of ``selection``, resumably."""
+    """Answer every item not yet in ``out``'s predictions file of ``selection``, resumably.
+
+    ``counts``: the corpus file's records per type; ``known``: every record's ``(type, id)`` (a
+    resumed file may hold records a smaller ``--limit`` now leaves out: they are kept)."""
     with OutputDir(out, KIND, protected=protected, command="trajprep predict") as folder:
         run = read_run(folder)
         name = predictions_name(selection)
         path = folder.claim(name)
         record = selection_record(selection, source, options, client, form_info, sum(min(c, options.limit or c) for c in counts.values()))
-        lines, torn = read_predictions(path, cut=True)
-        if torn is not None and notes is not None:
-            notes.append(f"{path}: dropped a torn last line ({torn.size} bytes, from an interrupted run); that record is asked again")
+        lines, torn = read_predictions(path)
         earlier = run["selections"].get(selection.name)
-        if lines and earlier is not None:
+        if lines and earlier is None:
+            raise PredictError(f"{path}: holds {len(lines):,} records but {folder.root / RUN} does not say how they were asked; use another --out")
+        if lines:
             changed = [k for k in _BINDING if earlier.get(k) != record[k]]
             if changed:
                 shown = ", ".join(f"{k} {earlier.get(k)!r} -> {record[k]!r}" for k in changed[:3])
@@ -266,10 +270,13 @@ def run_selection(
                     f"{path}: holds {len(lines):,} records predicted with other settings ({shown}); "
                     "use another --out, or the same settings to resume"
                 )
-        wanted = {item.key for item in items}
         for line_no, value in lines:
-            if (value.get("type", "forecast"), value.get("id")) not in wanted:
-                raise PredictError(f"{path}:{line_no}: record {value.get('type')} {value.get('id')} is not among this selection's records (another corpus?); use another --out")
+            if (value.get("type", "forecast"), value.get("id")) not in known:
+                raise PredictError(f"{path}:{line_no}: record {value.get('type')} {value.get('id')} is not in {source.path.name} (another corpus?); use another --out")
+        if torn is not None:
+            cut_torn_tail(path, torn)
+            if notes is not None:
+                notes.append(f"{path}: dropped a torn last line ({torn.size} bytes, from an interrupted run); that record is asked again")
         # other selections' entries stay as they are (their files are kept)
         run["selections"][selection.name] = record
         folder.write_text(RUN, json.dumps(run, indent=2) + "\n")
@@ -287,7 +294,6 @@ def run_selection(
                 answered = await answer_item(item, chat_client, options, stats, state, frames)
                 writer.append(answered)  # durable before the record counts
                 stats.done += 1
-                stats.records_by_type[item.type] = stats.records_by_type.get(item.type, 0) + 1
                 if on_update:
                     on_update(stats, True)
 
