@@ -40,7 +40,8 @@ def corpora(tmp_path_factory: pytest.TempPathFactory, eth_ucy_store: Path, cli) 
     common = ("export", "--store", eth_ucy_store, "--split", "leave-one-out", "--folds", "eth,hotel", "--phases", "test")
     cli(*common, "--variants", "meter,meter-multimodal", "--format", "messages", "--system-prompt", SYSTEM, "--out", root / "messages")
     cli(*common, "--variants", "meter", "--out", root / "json")
-    return {"messages": root / "messages", "json": root / "json"}
+    cli(*common, "--variants", "meter", "--format", "prompt-completion", "--chat-framing", "t5", "--out", root / "prompt-completion")
+    return {"messages": root / "messages", "json": root / "json", "prompt-completion": root / "prompt-completion"}
 
 
 def read_jsonl(path: Path) -> list[dict]:
@@ -263,3 +264,16 @@ def test_a_trial_run_is_continued_by_a_larger_limit(corpora, tmp_path: Path, cli
     assert "2 records already in eth-test-meter.jsonl, 2 to run" in more.stderr
     assert sorted(d["id"] for d in read_jsonl(out / "eth-test-meter.jsonl")) == [0, 1, 2, 3]
     assert "targets: eth 4" in cli("eval", "predictions", out).stdout
+
+
+def test_prompt_completion_corpus_sends_its_prompt_turns(corpora, tmp_path: Path, cli) -> None:
+    """A prompt-completion corpus (t5 framing, no system prompt): each request is the record's
+    `prompt` turns exactly; with --format t5 its user text is the T5 prompt as it is."""
+    exported = read_jsonl(corpora["prompt-completion"] / "eth-test-8-12-meter.prompt-completion.json")[:2]
+    with FakeChatServer(honouring) as server:
+        predict(cli, corpora["prompt-completion"], server, tmp_path / "chat", "--limit", "2", "--samples", "2")
+        predict(cli, corpora["prompt-completion"], server, tmp_path / "t5", "--limit", "2", "--samples", "2", "--format", "t5")
+        requests = server.requests
+    chat, t5 = requests[:2], requests[2:]
+    assert sorted(json.dumps(r.body["messages"]) for r in chat) == sorted(json.dumps(e["prompt"]) for e in exported)
+    assert sorted(r.prompt for r in t5) == sorted(e["prompt"][0]["content"] for e in exported)
