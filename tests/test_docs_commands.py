@@ -100,8 +100,8 @@ def doc_commands() -> list[DocCommand]:
                     break  # python, toml, json: not shell
                 if not m.group(1) and not line.lstrip().startswith(LAUNCHERS):
                     continue
-                if re.search(r"\[--|\[[A-Z]", line):
-                    continue  # a usage line ("[--data DIR]", "a|b"): syntax, not a command
+                if re.search(r"\[--|\[[A-Z]|\s\.\.\.(\s|$)", line):
+                    continue  # a usage line ("[--data DIR]", "a|b", "..."): syntax, not a command
                 for args in _trajprep_args(line):
                     if args:
                         commands.append(DocCommand(page, number, tuple(args)))
