@@ -11,7 +11,9 @@ card's configs, the answer parser and the Dask engine all give the same records.
 from __future__ import annotations
 
 import gzip
+import hashlib
 import json
+import re
 import zstandard
 from pathlib import Path
 
@@ -309,6 +311,11 @@ def test_load_dataset_reads_every_chat_config(chat_exports: dict[str, Path], tmp
     out = chat_exports["messages"]
     card = (out / "README.md").read_text()
     assert "config_name: eth-meter-multimodal-messages" in card and "config_name: eth-meter-multimodal\n" in card
+    assert "| `eth-test-8-12-pixel.messages.json` | messages | plain | none |" in card
+    example = re.search(r'load_dataset\(DIR, "([a-z-]+)"\)` gives them by phase', card)
+    assert example and example[1].endswith("-messages") and f"config_name: {example[1]}\n" in card and "the chat files have their turns instead" in card
+    pc_card = (chat_exports["prompt-completion"] / "README.md").read_text()
+    assert f"| `eth-test-8-12-meter.prompt-completion.json` | prompt-completion | t5 | sha256 `{hashlib.sha256(SYSTEM.encode()).hexdigest()[:16]}…` ({len(SYSTEM)} characters) |" in pc_card
     chat = datasets.load_dataset(str(out), "eth-meter-multimodal-messages", cache_dir=str(tmp_path))["test"]
     assert chat.num_rows == 1086 and [t["role"] for t in chat[0]["messages"]] == ["user", "assistant"]
     paper = datasets.load_dataset(str(out), "eth-test-8-12-meter-multimodal", cache_dir=str(tmp_path))["test"]

@@ -125,7 +125,8 @@ def dataset_card(manifest: dict) -> str:
         "`frame` (first frame of the 20-step window), `n_ped` (pedestrians in the window), `ped_id` (the",
         "target's index among them), `non_linear_ped`, `obs_traj` (8 points) and `pred_traj` (12 points) of",
         "the target as shown in the text, `observation` (question, context, `answer:`) and `forecast` (the",
-        "answer). Task types, in file order: " + ", ".join(f"`{t}`" for t in task_types) + ".",
+        "answer)" + (" — the chat files have their turns instead of these two (below)" if any(e.get("format") in CHAT_FORMATS for e in files.values()) else "")
+        + ". Task types, in file order: " + ", ".join(f"`{t}`" for t in task_types) + ".",
         "",
         "- `meter` files: world coordinates in metres, 2 decimals in the text; `pixel` files: integer",
         "  pixels of the scene image at quarter resolution.",
@@ -157,6 +158,7 @@ def dataset_card(manifest: dict) -> str:
             "each turn `{\"role\", \"content\"}`. The assistant's content is the `forecast` text exactly; the",
             "user's is the question, a newline and the context (framing `plain`), or the `observation` text",
             "exactly (framing `t5`).",
+            f"`datasets.load_dataset(DIR, \"{next(c for c, splits in grouped.items() if min(splits.values()) in chat_files)}\")` gives them by phase, as above.",
             "",
             "| chat file | form | framing | system prompt |",
             "|---|---|---|---|",
