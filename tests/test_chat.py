@@ -354,13 +354,15 @@ def test_dry_run_plans_the_chat_files_and_writes_nothing(cli, eth_ucy_store: Pat
 
 
 def test_chat_options_are_refused_one_line(cli, eth_ucy_store: Path, tmp_path: Path) -> None:
-    """Chat options without a chat format, an empty system prompt file: one line, exit 2, nothing written."""
+    """Chat options without a chat format, an empty system prompt file, a missing one (a path, not a
+    prompt): one line, exit 2, nothing written."""
     empty = tmp_path / "empty.txt"
     empty.write_text("\n")
     for extra, problem in (
         (["--system-prompt", "Hi."], "apply to --format messages or prompt-completion"),
         (["--format", "parquet", "--chat-framing", "t5"], "apply to --format messages or prompt-completion"),
         (["--format", "messages", "--system-prompt", empty], "system prompt is empty"),
+        (["--format", "messages", "--system-prompt", tmp_path / "sytem.txt"], "no such system prompt file"),
     ):
         result = export(cli, eth_ucy_store, tmp_path / "out", *extra, check=False)
         assert result.returncode == 2 and problem in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr

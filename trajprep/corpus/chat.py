@@ -43,6 +43,8 @@ DEFAULT_FRAMING = "plain"
 # between the question and the context in the plain framing
 PLAIN_SEPARATOR = "\n"
 ROLES: tuple[str, ...] = ("system", "user", "assistant")
+# --system-prompt values with no blank that end so (or name a folder) are meant as files
+PROMPT_FILE_SUFFIXES: tuple[str, ...] = (".txt", ".md", ".prompt", ".jinja", ".json", ".yaml", ".yml")
 
 
 class ChatFormError(TrajprepError):
@@ -111,13 +113,25 @@ def chat_form_of(entry: dict) -> ChatForm | None:
 
 def read_system_prompt(value: str) -> str:
     """``--system-prompt TEXT|FILE``: the content of an existing file (UTF-8, one trailing newline
-    dropped: editors add it), else the text itself."""
+    dropped: editors add it), else the text itself; a value without blanks that looks like a path
+    (a ``/``, a suffix such as ``.txt``) and names no file is refused.
+
+    >>> read_system_prompt("You forecast pedestrian trajectories.")
+    'You forecast pedestrian trajectories.'
+    >>> read_system_prompt("prompts/sytem.txt")
+    Traceback (most recent call last):
+    ...
+    trajprep.corpus.chat.ChatFormError: prompts/sytem.txt: no such system prompt file (a prompt text needs a space; a file must exist)
+    """
     path = Path(value)
     try:
         is_file = len(value) < 4096 and path.is_file()
     except OSError:  # a name too long for the filesystem, or unreadable parent: text
         is_file = False
     if not is_file:
+        if not any(c.isspace() for c in value) and ("/" in value or path.suffix.lower() in PROMPT_FILE_SUFFIXES):
+            # a mistyped file name would otherwise become the system prompt of every record, silently
+            raise ChatFormError(f"{value}: no such system prompt file (a prompt text needs a space; a file must exist)")
         return value
     try:
         text = path.read_text(encoding="utf-8")
