@@ -195,11 +195,10 @@ def test_train_phase_prompt_completion_gzip_in_one_process(train_mini_store: Pat
     assert data == chat_file(train_mini_golden(shared_root, "pixel-multimodal"), "prompt-completion", "t5", None)
 
 
-@pytest.mark.slow
 def test_answer_parser_reads_every_train_mini_assistant_turn_back(train_mini_chat: Path, shared_root: Path) -> None:
     """Every golden train-mini record (27,450: the 200 augmentations of each forecast and the five
-    other types): the parsed assistant text of the exported chat record is the parsed forecast. (~25 s:
-    the parser's own speed, 0.4 ms a forecast.)"""
+    other types): the parsed assistant text of the exported chat record is the parsed forecast. (~20 s
+    under load: the parser's own speed, ~0.4 ms a forecast.)"""
     seen = set()
     for variant in TRAIN_MINI:
         entry = json.loads((train_mini_chat / "manifest.json").read_text())["files"][f"hotel-train-8-12-{variant}.messages.json.zst"]
