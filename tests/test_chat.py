@@ -3,9 +3,12 @@
 The oracle is the paper's files: every golden record, rewritten here by hand into the chat record
 of chatspec (metadata keys in order, then the turns), must be the exported line byte for byte —
 for the eth test files (all 8 variants, both forms, both framings, with and without a system prompt)
-and the train-mini file (200 augmentations, worker processes, shards, zstd). The fast assembler
-equals the reference writer on random phases too, and the stream, the Hugging Face datasets, the
-card's configs, the answer parser and the Dask engine all give the same records.
+and the three train-mini files (200 augmentations, worker processes, shards, zstd and gzip). Other
+folds, phases, the trajnet split, --shard-size, --min-peds and the compressions are checked against
+their JSON twins exported with the same options. The fast assembler equals the reference writer on
+random phases, the stream and the card's configs give the same records, and the answer parser
+reads every golden record's assistant turn back. (The datasets over the stream: test_iterable.py;
+the stream in shards and sampled: test_stream.py; --engine dask: test_cluster.py.)
 """
 
 from __future__ import annotations
@@ -283,10 +286,10 @@ def test_every_json_path_writes_the_same_records_in_chat_form(case: str, cli, et
 # --------------------------------------------------------------------------- readers of the records
 
 
-def test_stream_and_datasets_yield_the_files_records(chat_exports: dict[str, Path], eth_ucy_store: Path) -> None:
-    """CorpusStream (whole and in shards), hf_iterable_dataset and TorchRecordDataset with the file's chat form."""
-    from trajprep.corpus.iterable import TorchRecordDataset, hf_iterable_dataset
-
+def test_stream_yields_the_command_lines_files(chat_exports: dict[str, Path], eth_ucy_store: Path) -> None:
+    """CorpusStream (whole, in shards, as Arrow tables) with the chat form the command line wrote the
+    file in (t5 framing and a system prompt read from a file included). The datasets over the stream:
+    tests/test_iterable.py."""
     store = TrackStore.open(eth_ucy_store)
     for form, (framing, system) in CASES.items():
         chat = ChatForm(form, framing, system)
@@ -295,12 +298,9 @@ def test_stream_and_datasets_yield_the_files_records(chat_exports: dict[str, Pat
         assert b"".join(stream.chunks()) == data
         assert b"".join(b"".join(stream.lines((i, 3))) for i in range(3)) == data
         records = [json.loads(line) for line in data.splitlines()]
-        ds = hf_iterable_dataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=3, chat=chat)
-        assert list(ds) == records
-        assert list(TorchRecordDataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=3, chat=chat)) == records
-        table = next(stream.tables())
-        assert table.column_names == [*METADATA, *(["messages"] if form == "messages" else ["prompt", "completion"])]
-        assert table.slice(0, 1).to_pylist()[0] == records[0]
+        tables = list(stream.tables())
+        assert tables[0].column_names == [*METADATA, *(["messages"] if form == "messages" else ["prompt", "completion"])]
+        assert [row for t in tables for row in t.to_pylist()] == records
 
 
 def test_load_dataset_reads_every_chat_config(chat_exports: dict[str, Path], tmp_path: Path) -> None:
