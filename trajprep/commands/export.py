@@ -30,7 +30,7 @@ from trajprep.store import TrackStore
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True, help="Worker processes building chunks.")
 @click.option("--compress", type=click.Choice(list(COMPRESSORS)), default=None, help="Write .json.zst or .json.gz instead of .json.")
 @click.option("--format", "file_format", type=click.Choice(list(FORMATS)), default="json", show_default=True,
-              help="json: JSON Lines (the paper's); parquet: typed columns, zstd inside (no --compress); messages / prompt-completion: chat records for TRL and other fine-tuning tools, <name>.<form>.json (docs/export.md, 'The chat corpus').")
+              help="json: JSON Lines (the paper's); parquet: typed columns, zstd inside (no --compress); messages / prompt-completion: chat records for TRL and other fine-tuning tools, <name>.<form>.json (docs/export.md 'The chat corpus', docs/llm-finetuning.md).")
 @click.option("--chat-framing", type=click.Choice(list(FRAMINGS)), default=DEFAULT_FRAMING, show_default=True,
               help="Chat forms: the user text is the question, a newline and the context (plain), or the paper's T5 prompt 'question: ... context: ... answer:' (t5).")
 @click.option("--system-prompt", default=None, metavar="TEXT|FILE", help="Chat forms: a first system turn with this text (or this file's; default: no system turn).")

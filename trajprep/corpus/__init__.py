@@ -15,5 +15,5 @@
 - :mod:`trajprep.corpus.stream`, :mod:`~trajprep.corpus.iterable` — the records generated on the fly,
   whole or per shard, and Hugging Face / torch datasets over them.
 
-See ``docs/export.md`` (its section "The chat corpus" for the chat forms) and ``docs/streaming.md``.
+See ``docs/export.md`` (its section "The chat corpus" for the chat forms), ``docs/streaming.md`` and ``docs/llm-finetuning.md``.
 """
