@@ -3,15 +3,20 @@
 The oracle is the paper's files: every golden record, rewritten here by hand into the chat record
 of chatspec (metadata keys in order, then the turns), must be the exported line byte for byte —
 for the eth test files (all 8 variants, both forms, both framings, with and without a system prompt)
-and the train-mini file (200 augmentations, worker processes, shards, zstd). The fast assembler
-equals the reference writer on random phases too, and the stream, the Hugging Face datasets, the
-card's configs, the answer parser and the Dask engine all give the same records.
+and the three train-mini files (200 augmentations, worker processes, shards, zstd and gzip). Other
+folds, phases, the trajnet split, --shard-size, --min-peds and the compressions are checked against
+their JSON twins exported with the same options. The fast assembler equals the reference writer on
+random phases, the stream and the card's configs give the same records, and the answer parser
+reads every golden record's assistant turn back. (The datasets over the stream: test_iterable.py;
+the stream in shards and sampled: test_stream.py; --engine dask: test_cluster.py.)
 """
 
 from __future__ import annotations
 
 import gzip
+import hashlib
 import json
+import re
 import zstandard
 from pathlib import Path
 
@@ -193,11 +198,10 @@ def test_train_phase_prompt_completion_gzip_in_one_process(train_mini_store: Pat
     assert data == chat_file(train_mini_golden(shared_root, "pixel-multimodal"), "prompt-completion", "t5", None)
 
 
-@pytest.mark.slow
 def test_answer_parser_reads_every_train_mini_assistant_turn_back(train_mini_chat: Path, shared_root: Path) -> None:
     """Every golden train-mini record (27,450: the 200 augmentations of each forecast and the five
-    other types): the parsed assistant text of the exported chat record is the parsed forecast. (~25 s:
-    the parser's own speed, 0.4 ms a forecast.)"""
+    other types): the parsed assistant text of the exported chat record is the parsed forecast. (~20 s
+    under load: the parser's own speed, ~0.4 ms a forecast.)"""
     seen = set()
     for variant in TRAIN_MINI:
         entry = json.loads((train_mini_chat / "manifest.json").read_text())["files"][f"hotel-train-8-12-{variant}.messages.json.zst"]
@@ -282,10 +286,10 @@ def test_every_json_path_writes_the_same_records_in_chat_form(case: str, cli, et
 # --------------------------------------------------------------------------- readers of the records
 
 
-def test_stream_and_datasets_yield_the_files_records(chat_exports: dict[str, Path], eth_ucy_store: Path) -> None:
-    """CorpusStream (whole and in shards), hf_iterable_dataset and TorchRecordDataset with the file's chat form."""
-    from trajprep.corpus.iterable import TorchRecordDataset, hf_iterable_dataset
-
+def test_stream_yields_the_command_lines_files(chat_exports: dict[str, Path], eth_ucy_store: Path) -> None:
+    """CorpusStream (whole, in shards, as Arrow tables) with the chat form the command line wrote the
+    file in (t5 framing and a system prompt read from a file included). The datasets over the stream:
+    tests/test_iterable.py."""
     store = TrackStore.open(eth_ucy_store)
     for form, (framing, system) in CASES.items():
         chat = ChatForm(form, framing, system)
@@ -294,12 +298,9 @@ def test_stream_and_datasets_yield_the_files_records(chat_exports: dict[str, Pat
         assert b"".join(stream.chunks()) == data
         assert b"".join(b"".join(stream.lines((i, 3))) for i in range(3)) == data
         records = [json.loads(line) for line in data.splitlines()]
-        ds = hf_iterable_dataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=3, chat=chat)
-        assert list(ds) == records
-        assert list(TorchRecordDataset(eth_ucy_store, "leave-one-out", "eth", "test", "meter-multimodal", n_shards=3, chat=chat)) == records
-        table = next(stream.tables())
-        assert table.column_names == [*METADATA, *(["messages"] if form == "messages" else ["prompt", "completion"])]
-        assert table.slice(0, 1).to_pylist()[0] == records[0]
+        tables = list(stream.tables())
+        assert tables[0].column_names == [*METADATA, *(["messages"] if form == "messages" else ["prompt", "completion"])]
+        assert [row for t in tables for row in t.to_pylist()] == records
 
 
 def test_load_dataset_reads_every_chat_config(chat_exports: dict[str, Path], tmp_path: Path) -> None:
@@ -309,6 +310,11 @@ def test_load_dataset_reads_every_chat_config(chat_exports: dict[str, Path], tmp
     out = chat_exports["messages"]
     card = (out / "README.md").read_text()
     assert "config_name: eth-meter-multimodal-messages" in card and "config_name: eth-meter-multimodal\n" in card
+    assert "| `eth-test-8-12-pixel.messages.json` | messages | plain | none |" in card
+    example = re.search(r'load_dataset\(DIR, "([a-z-]+)"\)` gives them by phase', card)
+    assert example and example[1].endswith("-messages") and f"config_name: {example[1]}\n" in card and "the chat files have their turns instead" in card
+    pc_card = (chat_exports["prompt-completion"] / "README.md").read_text()
+    assert f"| `eth-test-8-12-meter.prompt-completion.json` | prompt-completion | t5 | sha256 `{hashlib.sha256(SYSTEM.encode()).hexdigest()[:16]}…` ({len(SYSTEM)} characters) |" in pc_card
     chat = datasets.load_dataset(str(out), "eth-meter-multimodal-messages", cache_dir=str(tmp_path))["test"]
     assert chat.num_rows == 1086 and [t["role"] for t in chat[0]["messages"]] == ["user", "assistant"]
     paper = datasets.load_dataset(str(out), "eth-test-8-12-meter-multimodal", cache_dir=str(tmp_path))["test"]
@@ -347,13 +353,15 @@ def test_dry_run_plans_the_chat_files_and_writes_nothing(cli, eth_ucy_store: Pat
 
 
 def test_chat_options_are_refused_one_line(cli, eth_ucy_store: Path, tmp_path: Path) -> None:
-    """Chat options without a chat format, an empty system prompt file: one line, exit 2, nothing written."""
+    """Chat options without a chat format, an empty system prompt file, a missing one (a path, not a
+    prompt): one line, exit 2, nothing written."""
     empty = tmp_path / "empty.txt"
     empty.write_text("\n")
     for extra, problem in (
         (["--system-prompt", "Hi."], "apply to --format messages or prompt-completion"),
         (["--format", "parquet", "--chat-framing", "t5"], "apply to --format messages or prompt-completion"),
         (["--format", "messages", "--system-prompt", empty], "system prompt is empty"),
+        (["--format", "messages", "--system-prompt", tmp_path / "sytem.txt"], "no such system prompt file"),
     ):
         result = export(cli, eth_ucy_store, tmp_path / "out", *extra, check=False)
         assert result.returncode == 2 and problem in result.stderr and len(result.stderr.strip().splitlines()) == 1, result.stderr
