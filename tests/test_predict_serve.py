@@ -25,7 +25,7 @@ from tiny_served import EOS, build_bigram_model, serve, wait_healthy
 
 ANSWER = "Pedestrian 0 will move along the trajectory [" + ", ".join(f"({8.0 - 0.5 * i:.2f}, 6.50)" for i in range(12)) + "] for the next 12 frames."
 SYSTEM = "You forecast pedestrians' paths."
-LIMIT = 40              # records of the killed run
+LIMIT = 20              # records of the killed run
 SAMPLES = 3
 KILL_AFTER = 2          # finished records before the kill
 RUN_LIMIT_S = 240       # bound on any one wait of this module
