@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from test_readers_fuzz import FUZZ, agrees, contents, encode  # the readers' fuzzing machinery
 from trajnetplusplustools import SceneRow, TrackRow, writers
 
-from trajprep.errors import InputFormatError, StoreError
+from trajprep.errors import InputFormatError, StoreError, TrajprepError
 from trajprep.interchange import parse_trajnetpp_ndjson, trajnetpp
 from trajprep.interchange.export import TracksExportOptions, export_dataset_tracks, export_split_tracks
 from trajprep.outputs import LOCK, OutputDir, OwnershipError
@@ -44,7 +44,7 @@ def test_trajnetpp_files_read_back_by_trajnetplusplustools(trajnetpp_export: Pat
     all 20 frames of its scene."""
     store = TrackStore.open(eth_ucy_store)
     manifest = json.loads((trajnetpp_export / "manifest.json").read_text())
-    assert manifest["decimals"] == 2 and manifest["format"] == "trajnetpp"
+    assert manifest["exports"][-1]["decimals"] == 2 and manifest["format"] == "trajnetpp"
     scenes_by_phase: dict[str, int] = {}
     for rel, entry in manifest["files"].items():
         path = trajnetpp_export / rel
@@ -142,7 +142,7 @@ def test_sgan_text_round_trip_against_the_release(eth_ucy_store: Path, data_root
     integers ("780", not "780.0") and differ only in that token; every position is the source's float
     exactly (max difference 0)."""
     manifest = export_dataset_tracks(eth_ucy_store, tmp_path / "sgan", ["eth-ucy"], TracksExportOptions(format="sgan"))
-    assert manifest["decimals"] is None and manifest["totals"]["rows"] == 148856
+    assert manifest["exports"][-1]["decimals"] is None and manifest["totals"]["rows"] == 148856
     identical, frame_token_only = [], []
     for source, scene, subset in benchmark_files(data_root):
         written = tmp_path / "sgan" / "eth-ucy" / subset / source.name
@@ -160,8 +160,9 @@ def test_sgan_text_round_trip_against_the_release(eth_ucy_store: Path, data_root
 
 def test_cli_refuses_foreign_directory_and_reruns_deterministically(eth_ucy_store: Path, tmp_path: Path, cli) -> None:
     """A non-empty directory trajprep did not write is refused (exit 2, one line, its file untouched);
-    a re-run writes the same bytes; a narrower re-run (another format) removes the files it no longer
-    writes; its ndjson parses back to the store's rows, one scene per target of the phase."""
+    a re-run writes the same bytes; another format into the same directory is refused (one format per
+    directory) and, with prune, replaces the earlier files; its ndjson parses back to the store's
+    rows, one scene per target of the phase."""
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
@@ -175,7 +176,10 @@ def test_cli_refuses_foreign_directory_and_reruns_deterministically(eth_ucy_stor
     assert len(first) == 24
     export_dataset_tracks(eth_ucy_store, out, ["eth-ucy"], TracksExportOptions(format="sgan"))  # the library, as the CLI calls it
     assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*.txt")} == first
-    export_split_tracks(eth_ucy_store, out, "leave-one-out", ["hotel"], ["test"])
+    with pytest.raises(TrajprepError, match="holds sgan files .* one format per directory"):
+        export_split_tracks(eth_ucy_store, out, "leave-one-out", ["hotel"], ["test"])
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*.txt")} == first
+    export_split_tracks(eth_ucy_store, out, "leave-one-out", ["hotel"], ["test"], prune=True)
     written = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file() and not p.name.startswith(".trajprep"))
     assert written == ["hotel/test/biwi_hotel.ndjson", "manifest.json"]
     store = TrackStore.open(eth_ucy_store)
@@ -184,6 +188,33 @@ def test_cli_refuses_foreign_directory_and_reruns_deterministically(eth_ucy_stor
     assert np.array_equal(parsed.frames, tracks["frame"].to_numpy()) and np.array_equal(parsed.agents, tracks["agent_id"].to_numpy())
     assert np.abs(parsed.xy - tracks.select("x", "y").to_numpy()).max() <= 0.005 + 1e-9
     assert len(parsed.scenes) == phase_windows(store, "leave-one-out", "hotel", "test").num_peds
+
+
+def test_another_selection_is_kept_and_pruned_only_on_request(eth_ucy_store: Path, tmp_path: Path, cli) -> None:
+    """Issue #31: `--folds eth --phases test`, then `--folds hotel --phases test` into one --out keeps
+    eth/test/ (a note on stderr says so; the manifest lists both selections' files); re-writing hotel
+    replaces its own file only; --prune removes eth's file (printed on stdout), its emptied folders
+    and its manifest entry, and keeps hotel's bytes."""
+    out = tmp_path / "out"
+    args = ("tracks", "export", "--store", eth_ucy_store, "--out", out, "--format", "sgan", "--split", "leave-one-out", "--phases", "test")
+    cli(*args, "--folds", "eth")
+    eth = (out / "eth/test/biwi_eth.txt").read_bytes()
+    proc = cli(*args, "--folds", "hotel")
+    assert proc.stdout.startswith("wrote 1 sgan files (6,543 track rows)")
+    assert "note: kept 1 file of other selections" in proc.stderr and "removed" not in proc.stdout
+    assert (out / "eth/test/biwi_eth.txt").read_bytes() == eth
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert list(manifest["files"]) == ["eth/test/biwi_eth.txt", "hotel/test/biwi_hotel.txt"] and manifest["totals"]["files"] == 2
+    assert [e["selection"]["folds"] for e in manifest["exports"]] == [["eth"], ["hotel"]]
+    hotel = (out / "hotel/test/biwi_hotel.txt").read_bytes()
+    cli(*args, "--folds", "hotel")
+    assert [e["selection"]["folds"] for e in json.loads((out / "manifest.json").read_text())["exports"]] == [["eth"], ["hotel"]]
+    proc = cli(*args, "--folds", "hotel", "--prune")
+    assert f"removed {out / 'eth/test/biwi_eth.txt'}" in proc.stdout and "note: kept" not in proc.stderr
+    assert not (out / "eth").exists() and (out / "hotel/test/biwi_hotel.txt").read_bytes() == hotel
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert list(manifest["files"]) == ["hotel/test/biwi_hotel.txt"] and manifest["removed"] == ["eth/test/biwi_eth.txt"]
+    assert "eth/test/biwi_eth.txt" not in OutputDir.read_ledger(out)["files"]
 
 
 def test_outputs_that_are_the_store_the_data_or_a_corpus_are_refused(eth_ucy_store: Path, data_root: Path, tmp_path: Path) -> None:

@@ -35,7 +35,8 @@ import fcntl
 import json
 import os
 import sys
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 from trajprep.errors import TrajprepError
@@ -45,6 +46,15 @@ LOCK = ".trajprep.lock"
 TMP_PREFIX = ".trajprep-tmp-"
 LEDGER_FORMAT = 1
 KINDS = ("store", "corpus", "tokenizer", "tracks")  # tracks: interchange files (trajprep tracks export)
+
+
+@dataclass(frozen=True)
+class Others:
+    """What a run did with the files another selection wrote in its output directory (the one rule of
+    docs/reliability.md): ``kept`` (the default) or ``removed`` (``--prune``), relative paths, sorted."""
+
+    kept: tuple[str, ...] = ()
+    removed: tuple[str, ...] = ()
 
 
 class OwnershipError(TrajprepError):
@@ -370,3 +380,30 @@ class OutputDir:
             (self.root / rel).unlink()
         del self._files[rel]
         self._save_ledger()
+
+    def others(self, keep: Iterable[str]) -> list[str]:
+        """Files of the ledger, present on disk, that are not in ``keep`` (this run's selection and
+        bookkeeping): what another selection wrote. Sorted."""
+        keep = set(keep)
+        return [rel for rel in sorted(self._files) if rel not in keep and (self.root / rel).is_file()]
+
+    def settle(self, keep: Iterable[str], prune: bool) -> Others:
+        """Apply the rule for files of other selections once this run's files are in place: keep
+        them, or with ``prune`` remove each (and the directories that leaves empty; a directory
+        holding anything else stays). Ledger entries whose file is gone are dropped either way."""
+        keep = set(keep)
+        others = self.others(keep)
+        if not prune:
+            return Others(kept=tuple(others))
+        for rel in sorted(set(self._files) - keep):
+            self.remove(rel)
+            parent = (self.root / rel).parent
+            while parent != self.root and _inside(parent, self.root):
+                try:
+                    parent.rmdir()  # only an empty directory
+                except OSError:
+                    break
+                parent = parent.parent
+        if others:
+            fsync_dir(self.root)
+        return Others(removed=tuple(others))

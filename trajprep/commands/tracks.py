@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from trajprep.commands.common import names, store_option
+from trajprep.commands.common import names, prune_option, report_others, store_option
 from trajprep.splits import SPLIT_HELP
 
 
@@ -35,9 +35,12 @@ def _decimals(value: str | None) -> int | None | str:
 @click.option("--decimals", default=None, help="Round positions to this many decimals, or 'exact' (default: 2 for trajnetpp as TrajNet++ writes, exact for sgan).")
 @click.option("--min-peds", type=click.IntRange(min=1), default=None,
               help="trajnetpp scenes: windows with at least this many pedestrians (default: as `trajprep export`, 2; trajnet: 1).")
+@prune_option
 def export(store: str, out: str, file_format: str, split: str | None, folds: tuple[str, ...], phases: tuple[str, ...],
-           datasets: tuple[str, ...], decimals: str | None, min_peds: int | None) -> None:
-    """Write a split's phases (--split) or whole datasets (--dataset) as TrajNet++ ndjson or sgan text."""
+           datasets: tuple[str, ...], decimals: str | None, min_peds: int | None, prune: bool) -> None:
+    """Write a split's phases (--split) or whole datasets (--dataset) as TrajNet++ ndjson or sgan text.
+
+    Files another selection wrote into --out are kept (and listed in manifest.json); --prune removes them."""
     from dataclasses import replace
 
     from trajprep.errors import TrajprepError
@@ -55,9 +58,12 @@ def export(store: str, out: str, file_format: str, split: str | None, folds: tup
     if split is None and (folds or phases):
         raise TrajprepError("--folds and --phases need --split")
     if split is not None:
-        manifest = export_split_tracks(store, out, split, names(folds) or None, names(phases) or None, options)
+        manifest = export_split_tracks(store, out, split, names(folds) or None, names(phases) or None, options, prune=prune)
     else:
-        manifest = export_dataset_tracks(store, out, names(datasets) or None, options)
-    totals = manifest["totals"]
+        manifest = export_dataset_tracks(store, out, names(datasets) or None, options, prune=prune)
+    latest = manifest["exports"][-1]
+    totals = latest["totals"]
     scenes = f", {totals['scenes']:,} scenes" if file_format == "trajnetpp" else ""
     click.echo(f"wrote {totals['files']} {file_format} files ({totals['rows']:,} track rows{scenes}) to {out}")
+    this_run = set(latest["files"])
+    report_others(out, [f for f in manifest["files"] if f not in this_run], manifest["removed"])

@@ -17,9 +17,11 @@ categories are not computed). Scene ids count from 0 in each file.
 Writes go through :class:`~trajprep.outputs.OutputDir` (kind ``tracks``: ledger, lock, atomic and
 durable files; a foreign directory or file is refused, never overwritten). Every file is written to
 a temporary first and renamed into place only when all are complete, so an error (a part without
-metres, say) leaves the directory as it was; ``manifest.json`` goes last and lists every file with its
-part, counts and sha256. A re-run writes the same bytes and removes the files of an earlier selection
-it no longer writes.
+metres, say) leaves the directory as it was; ``manifest.json`` goes last and lists every file of the
+directory with its part, counts and sha256, and under ``exports`` each selection written there.
+A re-run of a selection writes the same bytes; the files of another selection are kept
+(``prune=True``: removed once this run's files are in place; docs/reliability.md). One format per
+directory: another format is refused unless ``prune``.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ from trajprep.windows import WindowOptions, build_windows
 
 FORMATS: dict[str, str] = {"trajnetpp": "ndjson", "sgan": "txt"}  # format -> file extension
 MANIFEST = "manifest.json"
-MANIFEST_FORMAT = 1
+MANIFEST_FORMAT = 2  # 2: every file of the directory, the selections under "exports"; 1 (read too): one selection
 COLUMNS = ("frame", "agent_id", "x", "y")
 
 
@@ -98,10 +100,11 @@ def export_split_tracks(
     folds: Sequence[str] | None = None,
     phases: Sequence[str] | None = None,
     options: TracksExportOptions = TracksExportOptions(),
+    prune: bool = False,
 ) -> dict:
     """Write the scene files of ``split``'s ``folds`` × ``phases`` (default: all) to ``OUT/fold/phase/``;
     returns the manifest. The store must hold every part (a :class:`~trajprep.errors.StoreError` names
-    a missing one)."""
+    a missing one). Files of another selection in ``out`` are kept, or removed with ``prune``."""
     # the corpus export's check of a split's folds and phases against a store, and its windows
     from trajprep.corpus.export import default_window, split_phases
 
@@ -116,7 +119,7 @@ def export_split_tracks(
     ]
     selection = {"split": get_split(split, store=store).name, "folds": list(dict.fromkeys(p.split("/")[0] for p, _ in entries)),
                  "phases": list(dict.fromkeys(p.split("/")[1] for p, _ in entries))}
-    return _export(store, Path(out), entries, selection, options)
+    return _export(store, Path(out), entries, selection, options, prune)
 
 
 def export_dataset_tracks(
@@ -124,9 +127,10 @@ def export_dataset_tracks(
     out: Path | str,
     datasets: Sequence[str] | None = None,
     options: TracksExportOptions = TracksExportOptions(),
+    prune: bool = False,
 ) -> dict:
     """Write every scene file of ``datasets`` (default: all of the store) to ``OUT/dataset/subset/``;
-    returns the manifest."""
+    returns the manifest (files of another selection: as :func:`export_split_tracks`)."""
     store = store if isinstance(store, TrackStore) else TrackStore.open(store)
     if options.window is None:
         options = replace(options, window=WindowOptions())
@@ -140,7 +144,7 @@ def export_dataset_tracks(
         for name in datasets
         for s in store.scenes(name)
     ]
-    return _export(store, Path(out), entries, {"datasets": datasets}, options)
+    return _export(store, Path(out), entries, {"datasets": datasets}, options, prune)
 
 
 def check_part(store: TrackStore, part: SplitPart, tracks: pl.DataFrame | None = None) -> None:
@@ -188,7 +192,7 @@ def target_scenes(frames: np.ndarray, agents: np.ndarray, xy: np.ndarray, scene:
     return [TrajnetppScene(i, p, s, e, fps_value, None, 0) for i, (p, s, e) in enumerate(zip(w.agent_id.tolist(), start.tolist(), end.tolist()))]
 
 
-def _export(store: TrackStore, out: Path, entries: list[tuple[str, SplitPart]], selection: dict, options: TracksExportOptions) -> dict:
+def _export(store: TrackStore, out: Path, entries: list[tuple[str, SplitPart]], selection: dict, options: TracksExportOptions, prune: bool) -> dict:
     names = [rel for rel, _ in entries]
     if len(set(names)) != len(names):
         twice = next(n for n in names if names.count(n) > 1)
@@ -198,15 +202,52 @@ def _export(store: TrackStore, out: Path, entries: list[tuple[str, SplitPart]], 
         for _, part in entries:
             check_part(store, part)  # before the output is touched (a directory made, a file claimed)
         with OutputDir(out, "tracks", protected=protected) as od:
+            earlier = _earlier(od, options, prune)
             written = _write_files(store, od, entries, options)
-            manifest = _manifest(store, options, selection, written)
+            others = od.settle({*names, MANIFEST}, prune)
+            export = _export_record(store, options, selection, written)
+            manifest = _manifest(od, options, earlier, export, written, others.removed)
             od.write_text(MANIFEST, json.dumps(manifest, indent=1) + "\n")
     return manifest
 
 
+def _earlier(od: OutputDir, options: TracksExportOptions, prune: bool) -> dict:
+    """The manifest of the directory's earlier exports (as version 2), or an empty one. Another
+    format than this run's is refused (one format per directory: a loader reads every file of a
+    phase folder) unless ``prune``, which replaces it."""
+    empty = {"exports": [], "files": {}}
+    if not od.owns(MANIFEST) or not (od.root / MANIFEST).is_file():
+        return empty
+    path = od.root / MANIFEST
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+        version = old["format_version"]
+        files = old["files"]
+        if version == 1:
+            keys = ("selection", "decimals", "window", "store", "store_manifest_sha256")
+            old["exports"] = [{**{k: old[k] for k in keys if k in old}, "files": list(files)}]
+        elif version != MANIFEST_FORMAT:
+            raise ValueError(f"format_version {version}")
+        exports = old["exports"]
+        if not isinstance(files, dict) or not isinstance(exports, list):
+            raise ValueError("files or exports of the wrong type")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        if prune:
+            return empty
+        raise TrajprepError(f"{path}: unreadable tracks manifest ({exc}); choose another --out, or --prune to replace the directory's files") from None
+    if old.get("format") != options.format:
+        if prune:
+            return empty
+        raise TrajprepError(
+            f"{od.root}: holds {old.get('format')} files ({len(files)}); one format per directory: "
+            f"choose another --out for {options.format}, or --prune to replace them"
+        )
+    return {"exports": exports, "files": files}
+
+
 def _write_files(store: TrackStore, od: OutputDir, entries: list[tuple[str, SplitPart]], options: TracksExportOptions) -> list[tuple[WrittenFile, str]]:
-    """Every entry's file (renamed into place when all are complete), the old manifest and the files
-    of an earlier selection removed; (file, sha256) of each."""
+    """Every entry's file (renamed into place when all are complete; the old manifest removed first,
+    as it does not describe them); (file, sha256) of each."""
     written = []
     with contextlib.ExitStack() as pending:  # the renames happen when every file is complete
         for rel, part in entries:
@@ -217,32 +258,49 @@ def _write_files(store: TrackStore, od: OutputDir, entries: list[tuple[str, Spli
             written.append((WrittenFile(rel, part, info.rows, info.agents, info.scenes), hashlib.sha256(data).hexdigest()))
         if od.owns(MANIFEST):
             od.remove(MANIFEST)  # the old manifest does not describe the files renamed next
-    current = {rel for rel, _ in entries}
-    for rel in od.owned():
-        if rel not in current:
-            od.remove(rel)  # a file of an earlier export's selection, not of this one
     return written
 
 
-def _manifest(store: TrackStore, options: TracksExportOptions, selection: dict, written: list[tuple[WrittenFile, str]]) -> dict:
-    """What ``manifest.json`` records (module docstring)."""
+def _totals(entries: list[dict]) -> dict:
+    return {"files": len(entries), "rows": sum(e["rows"] for e in entries), "scenes": sum(e.get("scenes", 0) for e in entries)}
+
+
+def _export_record(store: TrackStore, options: TracksExportOptions, selection: dict, written: list[tuple[WrittenFile, str]]) -> dict:
+    """One selection's record under ``exports``: what was asked, from which store, its files."""
+    return {
+        "selection": selection,
+        "decimals": options.precision,
+        **({"window": asdict(options.window)} if options.format == "trajnetpp" else {}),
+        "store": str(store.root.absolute()),
+        "store_manifest_sha256": hashlib.sha256((store.root / STORE_MANIFEST).read_bytes()).hexdigest(),
+        "totals": {"files": len(written), "rows": sum(w.rows for w, _ in written), "scenes": sum(w.scenes for w, _ in written)},
+        "files": [w.path for w, _ in written],
+    }
+
+
+def _manifest(od: OutputDir, options: TracksExportOptions, earlier: dict, export: dict, written: list[tuple[WrittenFile, str]], removed: Sequence[str]) -> dict:
+    """What ``manifest.json`` records (module docstring): this run's files and the earlier
+    selections' files still in the directory (an earlier export whose files were all written again
+    or removed is dropped), this run's export last."""
+    files = {
+        w.path: {"part": w.part.describe(), "rows": w.rows, "agents": w.agents, **({"scenes": w.scenes} if options.format == "trajnetpp" else {}), "sha256": digest}
+        for w, digest in written
+    }
+    exports = []
+    for old in earlier["exports"]:
+        left = [f for f in old.get("files", []) if f not in files and f in earlier["files"] and od.owns(f) and (od.root / f).is_file()]
+        if left:
+            exports.append({**old, "files": left, "totals": _totals([earlier["files"][f] for f in left])})
+            files.update({f: earlier["files"][f] for f in left})
+    exports.append(export)
+    files = dict(sorted(files.items()))
     return {
         "format_version": MANIFEST_FORMAT,
         "trajprep_version": __version__,
         "format": options.format,
-        "decimals": options.precision,
         "units": "m",
-        "store": str(store.root.absolute()),
-        "store_manifest_sha256": hashlib.sha256((store.root / STORE_MANIFEST).read_bytes()).hexdigest(),
-        "selection": selection,
-        **({"window": asdict(options.window)} if options.format == "trajnetpp" else {}),
-        "totals": {
-            "files": len(written),
-            "rows": sum(w.rows for w, _ in written),
-            "scenes": sum(w.scenes for w, _ in written),
-        },
-        "files": {
-            w.path: {"part": w.part.describe(), "rows": w.rows, "agents": w.agents, **({"scenes": w.scenes} if options.format == "trajnetpp" else {}), "sha256": digest}
-            for w, digest in written
-        },
+        "totals": _totals(list(files.values())),
+        "exports": exports,
+        "removed": list(removed),
+        "files": files,
     }
