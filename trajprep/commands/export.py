@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from labels import PROFILES
-from trajprep.commands.common import names, store_option
+from trajprep.commands.common import names, prune_option, report_others, store_option
 from trajprep.corpus.export import PLAIN_BYTES_PER_SECOND, ExportOptions, default_window, free_bytes, split_phases, variant_problems
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.writer import COMPRESSORS, FORMATS
@@ -44,6 +44,7 @@ from trajprep.store import TrackStore
 @click.option("--engine", default="local", show_default=True, help="Where the files are built: local (this machine) or dask (one task per shard on a Dask cluster; see docs/export.md).")
 @click.option("--scheduler", default=None, help="Address of the Dask scheduler for --engine dask, e.g. tcp://10.0.0.5:8786 (default: DASK_SCHEDULER_ADDRESS).")
 @click.option("--storage-option", "storage_options", multiple=True, metavar="KEY=VALUE", help="fsspec option of a URL --out (s3://bucket/prefix), e.g. endpoint_url=http://host:9000 (repeat; also FSSPEC_S3_ENDPOINT_URL and the like).")
+@prune_option
 def export(
     store: str,
     out: str,
@@ -70,11 +71,13 @@ def export(
     engine: str,
     scheduler: str | None,
     storage_options: tuple[str, ...],
+    prune: bool,
 ) -> None:
     """Write the LMTraj question-answering corpus of a split: every variant of every fold and phase.
 
     Files are <fold>-<phase>-8-12-<meter|pixel>[-multimodal][-nocontext].json, plus manifest.json and a
     dataset card README.md. Finished files (same inputs and options in the manifest) are skipped.
+    Files of other folds, phases or variants already in --out are kept; --prune removes them.
     With --engine dask the shards are built on the workers of a Dask cluster (the same bytes), and
     --out may be an fsspec URL such as s3://bucket/prefix.
     """
@@ -101,7 +104,7 @@ def export(
         variants=chosen, profile=profile, jobs=jobs, compress=compress, window=window, split=split,
         trainer_config=trainer_config, tokenizer_dir=tokenizer_dir, use_slow_tokenizer=use_slow_tokenizer,
         dry_run=dry_run, space_check=space_check, shards=shards, shard_bytes=None if shard_size is None else parse_size(shard_size),
-        format=file_format, whole_digest=whole_digest, content_digest=content_digest,
+        format=file_format, whole_digest=whole_digest, content_digest=content_digest, prune=prune,
     )
     bar = StageProgress("export", unit="rec", mode="off" if dry_run else progress_mode(progress, quiet))
     t0 = time.perf_counter()
@@ -129,6 +132,7 @@ def export(
         click.echo(f"{r.name}: {r.records:,} records, {r.bytes / 1e6:,.1f} MB ({state})")
     total = sum(r.bytes for r in written)
     click.echo(f"{len(written)} written, {len(results) - len(written)} skipped, {total / 1e9:.2f} GB in {time.perf_counter() - t0:.1f} s -> {out}")
+    report_others(out, exporter.others.kept, exporter.others.removed)
     if trainer_config and not url:
         from trajprep.corpus.trainer_config import layout_problem
 

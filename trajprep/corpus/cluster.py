@@ -58,7 +58,7 @@ import threading
 import time
 import uuid
 from collections import OrderedDict
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import CancelledError, Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -86,7 +86,7 @@ from trajprep.corpus.inputs import load_phase
 from trajprep.corpus.shards import shard_name, shard_segments
 from trajprep.corpus.variants import Variant
 from trajprep.corpus.writer import ExportError, FileSink, InlineRunner, plan_chunks
-from trajprep.outputs import LEDGER, LEDGER_FORMAT, TMP_PREFIX, OutputDir, OutputWriteError, OwnershipError, atomic_file
+from trajprep.outputs import LEDGER, LEDGER_FORMAT, TMP_PREFIX, Others, OutputDir, OutputWriteError, OwnershipError, atomic_file
 from trajprep.errors import TrajprepError
 from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
@@ -760,6 +760,17 @@ class RemoteDir:
         del self._files[rel]
         self._save_ledger()
 
+    def settle(self, keep: Iterable[str], prune: bool) -> Others:
+        """As :meth:`trajprep.outputs.OutputDir.settle`: the objects of other selections kept, or removed with ``prune``."""
+        keep = set(keep)
+        present = self.sizes()
+        others = tuple(sorted(r for r in self._files if r not in keep and r in present))
+        if not prune:
+            return Others(kept=others)
+        for rel in sorted(set(self._files) - keep):
+            self.remove(rel)
+        return Others(removed=others)
+
     def remove_temporaries(self, names: Sequence[str]) -> None:
         """Temporary objects (our prefix) of the files ``names`` ("" : all of them)."""
         prefixes = tuple(TMP_PREFIX + n for n in names)
@@ -852,6 +863,7 @@ class DaskExporter(Exporter):
                 results = self._export_phases(phases, progress)
                 if self.options.trainer_config:
                     self.notes.append("no trainer config (lmtraj-config-*.json) for a URL output: the paper's trainer reads local files")
+                self._settle_others(results.values())
                 self._write_manifest()
             finally:
                 self._out = None

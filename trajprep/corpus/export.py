@@ -19,7 +19,7 @@ import json
 import shutil
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Protocol
 from dataclasses import asdict, dataclass, field
@@ -36,7 +36,7 @@ from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.shards import shard_name, shard_segments
 from trajprep.corpus.writer import FORMATS, Chunk, ExportError, FileSink, PoolRunner, Runner, compressed_layout, make_runner, output_name, plan_chunks
 from trajprep.errors import SplitError, processing
-from trajprep.outputs import OutputDir
+from trajprep.outputs import Others, OutputDir
 from trajprep.integrity import DamagedFileError, json_object
 from trajprep.paths import sha256_file
 from trajprep.splits import SplitPart, get_split
@@ -123,6 +123,9 @@ class ExportOptions:
         if (self.shards is not None and self.shards < 1) or (self.shard_bytes is not None and self.shard_bytes < 1):
             raise ExportError("shards and shard size must be positive")
     space_check: bool = True       # refuse before writing when the filesystem lacks the room
+    # The files other selections (folds, phases, variants, compressions) wrote into the directory
+    # are kept; prune removes them once this run's files are in place (docs/reliability.md).
+    prune: bool = False
 
 
 def whole_content_sha256(piece_digests: Sequence[str], running: "hashlib._Hash | None") -> str | None:
@@ -314,6 +317,8 @@ class Exporter:
         self._rebuild: set[str] = set()         # finished files whose bytes did not match
         self._checks: list[tuple[PhaseSpec, str, Future]] = []
         self.notes: list[str] = []              # what the CLI should tell (rebuilt files)
+        self.others = Others()                  # files of other selections: kept, or removed (prune)
+        self._run_configs: set[str] = set()     # the trainer configs this run wrote
 
     # ------------------------------------------------------------------ keys
 
@@ -402,10 +407,25 @@ class Exporter:
                 results = self._export_phases(phases, progress)
                 if self.options.trainer_config:
                     self._write_trainer_configs()
+                self._settle_others(results.values())
                 self._write_manifest()
             finally:
                 self._out = None
         return list(results.values())
+
+    def _settle_others(self, results: Iterable[FileResult]) -> None:
+        """Keep the files of other selections, or remove them with ``prune`` (and their manifest
+        entries and trainer configs). This run's selection: its files or shards, written or skipped,
+        its trainer configs, the manifest and the card."""
+        files = self.manifest["files"]
+        names = {r.name for r in results}
+        mine = {s["name"] for n in names for s in files[n].get("shards", [])} | names
+        configs = self._run_configs
+        self.others = self._out.settle(mine | configs | {MANIFEST, CARD}, self.options.prune)
+        if self.options.prune:
+            self.manifest["files"] = {n: e for n, e in files.items() if n in names}
+            if "trainer_configs" in self.manifest:
+                self.manifest["trainer_configs"] = {n: c for n, c in self.manifest["trainer_configs"].items() if n in configs}
 
     def _export_phases(self, phases: Sequence[PhaseSpec], progress: Progress) -> dict[tuple[str, str], FileResult]:
         """Every phase (finished files skipped, their sha256 checked meanwhile), then again the phases
@@ -440,7 +460,10 @@ class Exporter:
             name = tc.CONFIG_NAME.format(metric=metric)
             self._out.write_text(name, tc.config_text(tc.trainer_config(self.out, metric, tokenizer_dir, slow)))
             configs[name] = {"metric": metric, "tokenizer_name": str(tokenizer_dir.absolute()), "use_slow_tokenizer": slow, "transformers": version}
-        self.manifest["trainer_configs"] = configs
+        # an earlier run's config of another metric stays with its files (until pruned)
+        kept = {n: c for n, c in self.manifest.get("trainer_configs", {}).items() if n not in configs and self._out.owns(n)}
+        self.manifest["trainer_configs"] = {**kept, **configs}
+        self._run_configs = set(configs)
 
     def _plan_phase(self, spec: PhaseSpec) -> PhasePlan:
         """The phase's captions, file names and keys; which files are finished (their results, and
