@@ -373,3 +373,27 @@ def test_retraining_replaces_only_its_own_files(eth_corpus: Path, tmp_path: Path
     proc = cli("tokenizer", "train", "--corpus", eth_corpus, "--fold", "eth", "--model", "char", "--out", foreign, "--quiet", check=False)
     assert proc.returncode == 2 and "not written by trajprep" in proc.stderr
     assert sorted(p.name for p in foreign.iterdir()) == ["stale.txt"]
+
+
+def test_other_model_types_are_kept_and_pruned_only_on_request(eth_corpus: Path, tmp_path: Path, cli) -> None:
+    """Issue #31's one rule: training other types into a directory of subdirectories keeps the
+    earlier ones (a note says so; the top report lists every row), re-training a type replaces its
+    own files; one model at the top of such a directory is refused (exit 2, nothing changed); --prune
+    removes the other types' files (each printed) and their emptied subdirectory."""
+    out = tmp_path / "tok"
+    train = ("tokenizer", "train", "--corpus", eth_corpus, "--fold", "eth", "--out", out, "--quiet", "--workers", "1")
+    cli(*train, "--model", "char", "--model", "word")
+    word = (out / "word" / "tokenizer.json").read_bytes()
+    proc = cli(*train, "--model", "bpe", "--model", "char")
+    assert "note: kept 5 files of other selections" in proc.stderr
+    assert [r["model"] for r in json.loads((out / REPORT_FILE).read_text())] == ["bpe", "char", "word"]
+    assert (out / "word" / "tokenizer.json").read_bytes() == word
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and not p.name.startswith(".trajprep")}
+    proc = cli(*train, "--model", "bpe", check=False)
+    assert proc.returncode == 2 and "one model is written at the top" in proc.stderr and proc.stderr.count("\n") == 1
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file() and not p.name.startswith(".trajprep")} == before
+    proc = cli(*train, "--model", "bpe", "--model", "char", "--prune")
+    removed = sorted(line for line in proc.stdout.splitlines() if line.startswith("removed "))
+    assert removed == [f"removed {out / 'word' / name}" for name in sorted(["special_tokens_map.json", "spiece.model", "tokenizer.json", "tokenizer_config.json", REPORT_FILE])]
+    assert not (out / "word").exists() and "note: kept" not in proc.stderr
+    assert [r["model"] for r in json.loads((out / REPORT_FILE).read_text())] == ["bpe", "char"]

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import click
 
+from trajprep.commands.common import prune_option, report_others
 from trajprep.errors import MissingInputError
 from trajprep.tokenizer.options import MODEL_TYPES, REPORT_FILE, TrainOptions
 
@@ -45,9 +46,11 @@ def _print_rows(rows: list[dict[str, object]]) -> None:
 @click.option("--eval-limit", type=click.IntRange(min=1), default=20_000, show_default=True)
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Tokenizer directory (several models: one subdirectory each).")
 @click.option("--quiet", is_flag=True, help="No progress output (errors and the summary remain).")
+@prune_option
 def train(
     corpus: str, fold: str, models: tuple[str, ...], vocab_size: int, metric: str, variant: str,
     no_numeric_split: bool, t5_sentinels: bool, workers: int | None, eval_file: str | None, eval_limit: int, out: str, quiet: bool,
+    prune: bool,
 ) -> None:
     """Train on the observation and forecast text of CORPUS/<fold>-train-8-12-<metric>-<variant>.json
     (or .json.zst / .json.gz) and write a Hugging Face tokenizer directory plus tokenizer_report.json."""
@@ -59,7 +62,7 @@ def train(
     options = TrainOptions(vocab_size=vocab_size, metric=metric, variant=variant, numeric_split=not no_numeric_split, t5_sentinels=t5_sentinels)
     result = train_tokenizers(
         Path(corpus), fold, Path(out), chosen, options, workers=workers, progress=not quiet,
-        eval_file=Path(eval_file) if eval_file else None, eval_limit=eval_limit,
+        eval_file=Path(eval_file) if eval_file else None, eval_limit=eval_limit, prune=prune,
     )
     counts = result.counts
     click.echo(
@@ -73,6 +76,7 @@ def train(
     _print_rows(rows)
     for model_type, directory in result.directories.items():
         click.echo(f"{model_type}: {directory}")
+    report_others(out, result.others.kept, result.others.removed)
 
 
 @tokenizer.command("report")

@@ -32,7 +32,7 @@ from pathlib import Path
 import sentencepiece as spm
 
 from trajprep.errors import TrajprepError
-from trajprep.outputs import OutputDir
+from trajprep.outputs import Others, OutputDir
 from trajprep.tokenizer import hf
 from trajprep.tokenizer.corpus import corpus_file_name, find_corpus_file, training_files
 from trajprep.tokenizer.counting import PieceCounts, count_pieces
@@ -51,6 +51,7 @@ class TrainResult:
     counts: PieceCounts
     directories: dict[str, Path] = field(default_factory=dict)
     reports: dict[str, dict[str, object]] = field(default_factory=dict)
+    others: Others = Others()  # files of other selections in the directory: kept, or removed (prune)
 
 
 def sentencepiece_options(model_type: str, options: TrainOptions) -> dict[str, object]:
@@ -240,6 +241,7 @@ def train_tokenizers(
     evaluate: bool = True,
     eval_file: Path | None = None,
     eval_limit: int = 20_000,
+    prune: bool = False,
 ) -> TrainResult:
     """Count the fold's training text once, then train and write one tokenizer per model type.
 
@@ -247,6 +249,9 @@ def train_tokenizers(
     ``out/tokenizer_report.json`` with every row. ``out`` is an owned output directory
     (:class:`~trajprep.outputs.OutputDir`): each model's files are written durably, all complete
     before any is renamed, its report last; files trajprep did not write are never touched.
+    Re-training a slot (the top, or ``out/<type>/``) replaces its files; the other slots' files are
+    kept (the top report then lists their rows too), or removed with ``prune``. A directory holds one
+    tokenizer at its top or one per type in subdirectories: the other layout is refused unless ``prune``.
     """
     model_types = list(dict.fromkeys(model_types))
     for model_type in model_types:
@@ -255,12 +260,32 @@ def train_tokenizers(
         raise TokenizerTrainError("no tokenizer model type given")
     files = training_files(Path(corpus_dir), fold, options.metric, options.variant)
     with OutputDir(Path(out), "tokenizer", protected={"the corpus": Path(corpus_dir)}) as out_dir:  # refuse before the long pass
-        return _train_all(out_dir, files, fold, model_types, options, workers, progress, evaluate, eval_file, eval_limit, Path(corpus_dir))
+        if not prune:
+            _check_layout(out_dir, len(model_types) == 1)
+        return _train_all(out_dir, files, fold, model_types, options, workers, progress, evaluate, eval_file, eval_limit, Path(corpus_dir), prune)
+
+
+def _check_layout(out_dir: OutputDir, single: bool) -> None:
+    """Refuse to mix the two layouts: one tokenizer at the top (whose report is the top report) and
+    one per type in subdirectories (with a top report of every row)."""
+    owned = [r for r in out_dir.others(()) if r != REPORT_FILE]
+    subdirs = sorted({r.split("/", 1)[0] + "/" for r in owned if "/" in r})
+    top = [r for r in owned if "/" not in r]
+    if single and subdirs:
+        raise TokenizerTrainError(
+            f"{out_dir.root}: holds one tokenizer per type in {', '.join(subdirs)}; one model is written at the top of its "
+            "directory: choose another --out, or --prune to replace them"
+        )
+    if not single and top:
+        raise TokenizerTrainError(
+            f"{out_dir.root}: holds a tokenizer at its top ({top[0]}); several models are written into subdirectories: "
+            "choose another --out, or --prune to replace it"
+        )
 
 
 def _train_all(
     out_dir: OutputDir, files: list[Path], fold: str, model_types: list[str], options: TrainOptions, workers: int | None,
-    progress: bool, evaluate: bool, eval_file: Path | None, eval_limit: int, corpus_dir: Path,
+    progress: bool, evaluate: bool, eval_file: Path | None, eval_limit: int, corpus_dir: Path, prune: bool = False,
 ) -> TrainResult:
     from trajprep.tokenizer.report import load_eval_sentences
 
@@ -277,10 +302,21 @@ def _train_all(
         sentences = load_eval_sentences(source, limit)
         eval_source = {"file": str(source), "records": len(sentences[0]), "limit": limit}
     single = len(model_types) == 1
+    mine = {REPORT_FILE}
     for model_type in model_types:
-        _train_one(out_dir, "" if single else f"{model_type}/", model_type, counts, options, sentences, eval_source, fold, result)
+        prefix = "" if single else f"{model_type}/"
+        _train_one(out_dir, prefix, model_type, counts, options, sentences, eval_source, fold, result)
+        mine |= {prefix + name for name in result.reports[model_type]["files"]} | {prefix + REPORT_FILE}  # type: ignore[union-attr]
+    result.others = out_dir.settle(mine, prune)
     if not single:
-        out_dir.write_text(REPORT_FILE, json.dumps(list(result.reports.values()), indent=2) + "\n")
+        rows = dict(result.reports)
+        for rel in result.others.kept:  # the kept subdirectories' rows stay in the top report
+            model_type, _, name = rel.partition("/")
+            if name == REPORT_FILE and model_type not in rows:
+                with contextlib.suppress(OSError, ValueError):
+                    rows[model_type] = json.loads((out_dir.root / rel).read_text(encoding="utf-8"))
+        order = sorted(rows, key=lambda t: (MODEL_TYPES.index(t) if t in MODEL_TYPES else len(MODEL_TYPES), t))
+        out_dir.write_text(REPORT_FILE, json.dumps([rows[t] for t in order], indent=2) + "\n")
     return result
 
 
