@@ -381,3 +381,38 @@ def test_prompts_refuses_a_foreign_directory(eth_ucy_store: Path, tmp_path: Path
     assert (out / "keep.txt").read_text() == "mine" and sorted(p.name for p in out.iterdir()) == ["keep.txt"]
     bad = cli("zero-shot", "prompts", "--store", eth_ucy_store, "--folds", "nowhere", "--out", tmp_path / "p", check=False)
     assert bad.returncode == 2 and "no fold 'nowhere'" in bad.stderr
+
+
+def test_prompts_of_other_folds_are_kept_and_pruned_only_on_request(eth_ucy_store: Path, tmp_path: Path, cli) -> None:
+    """Issue #31's one rule for `zero-shot prompts`: prompts of another fold written into the same
+    --out stay byte for byte and in the manifest (a note counts them); --prune removes exactly their
+    files, each printed, and their manifest entry; a file trajprep did not write (beside them, or at a
+    name a fold would take) is never removed or overwritten; another split is refused unless --prune."""
+    out = tmp_path / "prompts"
+    base = ("zero-shot", "prompts", "--store", eth_ucy_store, "--out", out)
+    cli(*base, "--folds", "eth")
+    eth = {n: (out / n).read_bytes() for n in ("eth-requests.jsonl", "eth-targets.jsonl")}
+    (out / "notes.txt").write_text("mine")
+    proc = cli(*base, "--folds", "hotel")
+    assert "note: kept 2 files of other selections" in proc.stderr and "removed" not in proc.stdout
+    assert "445 windows, 1,197 pedestrians" in proc.stdout and "1,197 conversations in 1 fold(s)" in proc.stdout
+    assert {n: (out / n).read_bytes() for n in eth} == eth
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert list(manifest["folds"]) == ["eth", "hotel"] and manifest["folds"]["eth"]["pedestrians"] == 364
+    assert [len(list(p)) for p in (read_jsonl(out / "eth-targets.jsonl"),)] == [364]
+    again = cli(*base, "--folds", "hotel")  # the same selection again: nothing of another is touched
+    assert "note: kept 2 files" in again.stderr and {n: (out / n).read_bytes() for n in eth} == eth
+    examples = Path(__file__).resolve().parents[1] / "docs" / "examples"
+    cli("ingest", "--spec", examples / "walk.toml", "--data", examples, "--out", tmp_path / "walk-store")
+    refused = cli("zero-shot", "prompts", "--store", tmp_path / "walk-store", "--split", "walk-time", "--out", out, check=False)
+    assert refused.returncode == 2 and "holds prompts of split 'leave-one-out'" in refused.stderr and "--prune" in refused.stderr
+    assert {n: (out / n).read_bytes() for n in eth} == eth
+    proc = cli(*base, "--folds", "hotel", "--prune")
+    removed = [line for line in proc.stdout.splitlines() if line.startswith("removed ")]
+    assert removed == [f"removed {out / 'eth-requests.jsonl'}", f"removed {out / 'eth-targets.jsonl'}"] and "note: kept" not in proc.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["hotel-requests.jsonl", "hotel-targets.jsonl", "manifest.json", "notes.txt"]
+    assert list(json.loads((out / "manifest.json").read_text())["folds"]) == ["hotel"] and (out / "notes.txt").read_text() == "mine"
+    (out / "eth-targets.jsonl").write_text("mine too")  # at a name the eth fold would take, but not trajprep's
+    proc = cli(*base, "--folds", "eth", check=False)
+    assert proc.returncode == 2 and "eth-targets.jsonl: exists and was not written by trajprep" in proc.stderr
+    assert (out / "eth-targets.jsonl").read_text() == "mine too" and not (out / "eth-requests.jsonl").exists()

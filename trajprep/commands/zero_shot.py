@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from trajprep.commands.common import names, store_option
+from trajprep.commands.common import names, prune_option, report_others, store_option
 from trajprep.splits import SPLIT_HELP
 
 
@@ -30,11 +30,13 @@ def zero_shot() -> None:
 @click.option("--folds", multiple=True, help="Folds (repeat or comma-separate; default: all of the split).")
 @click.option("--model", default=None, help="Model named in the batch request bodies (default: gpt-3.5-turbo; `run` sends its own --model).")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Prompts directory to write.")
-def prompts(store: str, split: str, folds: tuple[str, ...], model: str | None, out: str) -> None:
+@prune_option
+def prompts(store: str, split: str, folds: tuple[str, ...], model: str | None, out: str, prune: bool) -> None:
     """Write every test pedestrian's first request (OpenAI Batch API JSON Lines) and its targets.
 
     Files: <fold>-requests.jsonl (custom_id <fold>/scene_XXXX/ped_NNN), <fold>-targets.jsonl and
-    manifest.json. Windows keep every complete pedestrian (at least 1 a window).
+    manifest.json. Windows keep every complete pedestrian (at least 1 a window). Prompts of other
+    folds already in --out are kept (in the manifest); --prune removes them.
     """
     from trajprep.corpus.export import split_phases
     from trajprep.store import TrackStore
@@ -42,12 +44,15 @@ def prompts(store: str, split: str, folds: tuple[str, ...], model: str | None, o
 
     track_store = TrackStore.open(store)
     specs = split_phases(track_store, split, names(folds) or None, ["test"])
-    manifest = write_prompts(track_store, split, [s.fold for s in specs], Path(out), model=model or DEFAULT_MODEL)
+    chosen = [s.fold for s in specs]
+    manifest, others = write_prompts(track_store, split, chosen, Path(out), model=model or DEFAULT_MODEL, prune=prune)
     total = 0
-    for fold, info in manifest["folds"].items():
+    for fold in chosen:
+        info = manifest["folds"][fold]
         total += info["pedestrians"]
         click.echo(f"{fold}: {info['windows']:,} windows, {info['pedestrians']:,} pedestrians ({info['units']}) -> {', '.join(info['requests'])}, {info['targets']}")
-    click.echo(f"{total:,} conversations in {len(manifest['folds'])} fold(s) -> {out}")
+    click.echo(f"{total:,} conversations in {len(chosen)} fold(s) -> {out}")
+    report_others(out, others.kept, others.removed)
 
 
 class _Bar:

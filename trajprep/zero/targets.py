@@ -16,7 +16,9 @@ A prompts directory (``trajprep zero-shot prompts``) holds, per fold:
 - ``<fold>-targets.jsonl``: one line per pedestrian (``custom_id``, window, observed and future
   points, non-linear flag) -- what ``trajprep zero-shot run`` converses about and scores against;
 
-and ``manifest.json`` (split, units, counts, files), written last.
+and ``manifest.json`` (split, units, counts, files; per fold its model and store), written last.
+Prompts of other folds written earlier into the directory are kept (listed in the manifest), or
+removed with ``--prune`` (:func:`write_prompts`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import numpy as np
 
 from trajprep import __version__
 from trajprep.errors import InputFormatError, SplitError, StoreError
+from trajprep.outputs import Others, fsync_dir
 from trajprep.paths import atomic_path, write_text_atomic
 from trajprep.splits import get_split, split_tracks
 from trajprep.store import TrackStore
@@ -156,36 +159,67 @@ def request_file_names(fold: str, count: int, per_file: int = BATCH_MAX_REQUESTS
     return [f"{fold}-requests-{k:05d}-of-{shards:05d}.jsonl" for k in range(shards)]
 
 
-def _check_prompts_dir(out: Path) -> None:
-    """A new or empty directory, or one trajprep's prompts manifest marks as ours."""
+def _earlier_manifest(out: Path) -> dict | None:
+    """The manifest of a prompts directory already at ``out`` (None: new or empty); a non-empty
+    directory without our manifest is refused (trajprep did not write it)."""
     if out.exists() and not out.is_dir():
         raise ZeroShotError(f"{out}: exists and is not a directory")
     if not out.is_dir() or not any(out.iterdir()):
-        return
+        return None
     manifest = out / MANIFEST
     try:
-        ours = json.loads(manifest.read_text(encoding="utf-8")).get("format") == PROMPTS_FORMAT
+        old = json.loads(manifest.read_text(encoding="utf-8"))
+        ours = old.get("format") == PROMPTS_FORMAT and isinstance(old.get("folds"), dict)
     except (OSError, ValueError, AttributeError):
         ours = False
     if not ours:
         raise ZeroShotError(f"{out}: not empty and not a trajprep zero-shot prompts directory (no {MANIFEST} of ours); choose a new or empty directory")
+    return old
+
+
+def _fold_files(info: object) -> list[str]:
+    """The files a manifest's fold entry names (its request shards and targets): what trajprep
+    wrote for that fold. Plain names only: a manifest edited to point elsewhere names nothing."""
+    if not isinstance(info, dict):
+        return []
+    names = [*(info.get("requests") or []), info.get("targets")]
+    return [n for n in names if isinstance(n, str) and n and "/" not in n and n not in (MANIFEST, ".", "..")]
 
 
 def write_prompts(
-    store: TrackStore, split: str, folds: Sequence[str], out: Path, *, model: str = DEFAULT_MODEL, per_file: int = BATCH_MAX_REQUESTS
-) -> dict[str, object]:
+    store: TrackStore, split: str, folds: Sequence[str], out: Path, *, model: str = DEFAULT_MODEL, per_file: int = BATCH_MAX_REQUESTS,
+    prune: bool = False,
+) -> tuple[dict[str, object], Others]:
     """Write the prompts directory for ``folds`` of ``split`` (see the module docstring); returns the
-    manifest. Each file is written to a temporary name, fsynced and renamed; the manifest goes last."""
-    _check_prompts_dir(out)
+    manifest and what became of other folds' files. Each file is written to a temporary name,
+    fsynced and renamed; the manifest goes last.
+
+    The one rule for output folders (docs/reliability.md): the folds another run wrote into ``out``
+    stay, with their manifest entries (``Others.kept`` names their files); with ``prune`` their
+    files are removed once this run's are in place (``Others.removed``). Only files a manifest
+    of ours names are ever removed. One split per directory: prompts of another split are refused
+    unless ``prune``. A fold written again replaces its own files."""
+    earlier = _earlier_manifest(out)
+    if earlier is not None and earlier.get("split") != split and not prune:
+        raise ZeroShotError(
+            f"{out}: holds prompts of split {earlier.get('split')!r} (folds {', '.join(earlier['folds'])}); one split per directory: "
+            f"choose another --out for {split!r}, or --prune to replace them"
+        )
     # every fold's targets first: a store that cannot be read (damaged, a missing scene) leaves no
     # directory behind
     per_fold = {fold: fold_targets(store, split, fold) for fold in folds}
+    ours = {n for info in (earlier or {}).get("folds", {}).values() for n in _fold_files(info)} | {MANIFEST}
+    for fold, (targets, _) in per_fold.items():
+        for name in [*request_file_names(fold, len(targets), per_file), f"{fold}-targets.jsonl"]:
+            if name not in ours and ((out / name).exists() or (out / name).is_symlink()):
+                raise ZeroShotError(f"{out / name}: exists and was not written by trajprep (not in {out / MANIFEST}); move it away, trajprep will not overwrite it")
     out.mkdir(parents=True, exist_ok=True)
     manifest: dict[str, object] = {
         "format": PROMPTS_FORMAT, "version": PROMPTS_VERSION, "trajprep": __version__, "split": split,
         "store": str(store.root), "model": model, "windows": {"min_peds": ZERO_SHOT_WINDOWS.min_peds, "obs_len": ZERO_SHOT_WINDOWS.obs_len, "pred_len": ZERO_SHOT_WINDOWS.pred_len},
         "folds": {},
     }
+    written: dict[str, dict[str, object]] = {}
     for fold, (targets, units) in per_fold.items():
         names = request_file_names(fold, len(targets), per_file)
         for k, name in enumerate(names):
@@ -196,12 +230,34 @@ def write_prompts(
         with atomic_path(out / targets_name) as tmp, open(tmp, "w", encoding="utf-8") as f:
             for t in targets:
                 f.write(json.dumps(t.to_dict(), ensure_ascii=False) + "\n")
-        manifest["folds"][fold] = {  # type: ignore[index]
+        written[fold] = {
             "units": units, "windows": len({t.scene for t in targets}), "pedestrians": len(targets),
-            "requests": names, "targets": targets_name,
+            "requests": names, "targets": targets_name, "model": model, "store": str(store.root),
         }
+    mine = {name for info in written.values() for name in _fold_files(info)}
+    old_folds = dict(earlier["folds"]) if earlier is not None else {}
+    kept_folds: dict[str, object] = {}
+    replaced: list[str] = []  # a re-written fold's old files it no longer has (fewer request shards)
+    other_files: list[str] = []
+    for fold, info in old_folds.items():
+        files = [n for n in _fold_files(info) if n not in mine and (out / n).is_file()]
+        complete = len(files) == len(_fold_files(info))  # a fold missing a file cannot be read: its entry goes
+        if fold in written:
+            replaced += files
+        elif not prune and complete and earlier is not None and earlier.get("split") == split:
+            kept_folds[fold] = {**info, "model": info.get("model", earlier.get("model")), "store": info.get("store", earlier.get("store"))}
+            other_files += files
+        else:
+            other_files += files
+    manifest["folds"] = {**kept_folds, **written}
+    others = Others(removed=tuple(sorted(other_files))) if prune else Others(kept=tuple(sorted(other_files)))
+    # the manifest first, so that no manifest ever names a removed file
     write_text_atomic(out / MANIFEST, json.dumps(manifest, indent=2) + "\n")
-    return manifest
+    for name in sorted(replaced + (other_files if prune else [])):
+        (out / name).unlink(missing_ok=True)
+    if replaced or (prune and other_files):
+        fsync_dir(out)
+    return manifest, others
 
 
 @dataclass(frozen=True)
