@@ -416,3 +416,25 @@ def test_prompts_of_other_folds_are_kept_and_pruned_only_on_request(eth_ucy_stor
     proc = cli(*base, "--folds", "eth", check=False)
     assert proc.returncode == 2 and "eth-targets.jsonl: exists and was not written by trajprep" in proc.stderr
     assert (out / "eth-targets.jsonl").read_text() == "mine too" and not (out / "eth-requests.jsonl").exists()
+
+
+def test_run_keeps_other_folds_in_the_dump_and_prunes_only_on_request(prompts: Path, tmp_path: Path, cli) -> None:
+    """Issue #31's one rule for `zero-shot run`: a run of other folds into the same --out keeps the
+    earlier pedestrians' dump lines byte for byte (a note counts them); --prune removes exactly
+    those lines (the count of each fold printed) and narrows run.json to this run's folds; a file
+    trajprep did not write in the run directory is never touched."""
+    out = tmp_path / "run"
+    with FakeChatServer() as server:
+        base = ("zero-shot", "run", "--prompts", prompts, "--endpoint", server.url, "--model", "fake", "--wait-scale", "0", "--out", out, "--quiet")
+        cli(*base, "--folds", "eth", "--limit", "3")
+        eth = (out / "dump.jsonl").read_bytes()
+        (out / "notes.txt").write_text("mine")
+        proc = cli(*base, "--folds", "hotel", "--limit", "2")
+        assert "note: kept 3 pedestrians of other selections" in proc.stderr and "fold eth;" in proc.stderr and "removed" not in proc.stdout
+        dump = (out / "dump.jsonl").read_bytes()
+        assert dump.startswith(eth) and dump.count(b"\n") == 5
+        assert json.loads((out / "run.json").read_text())["folds"] == {"eth": 364, "hotel": 1197}
+        proc = cli(*base, "--folds", "hotel", "--limit", "2", "--prune")
+    assert "removed 3 pedestrians of fold eth from " + str(out / "dump.jsonl") in proc.stdout and "note: kept" not in proc.stderr
+    assert (out / "dump.jsonl").read_bytes() == dump[len(eth):]
+    assert json.loads((out / "run.json").read_text())["folds"] == {"hotel": 1197} and (out / "notes.txt").read_text() == "mine"

@@ -108,15 +108,18 @@ _ENV_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 @click.option("--keep-rejected", type=click.IntRange(min=0), default=5, show_default=True, help="Rejected replies kept per pedestrian in OUT/rejected.jsonl (0: none).")
 @click.option("--progress/--no-progress", default=None, help="Progress (default on): a bar on a terminal, else a line per 10 % or 30 s; the notices and the summary print either way.")
 @click.option("--quiet", is_flag=True, help="No progress output (errors and the summary remain).")
+@click.option("--prune", is_flag=True, help="After this run, remove from the dump the pedestrians of other selections "
+              "(other folds, or beyond --limit), each fold's count printed. Default: keep them.")
 def run(
     endpoint: str, model: str, out: str, prompts_dir: str | None, folds: tuple[str, ...], api_key_env: str, concurrency: int,
     max_requests: int | None, limit: int | None, timeout_s: float, wait_scale: float, max_consecutive_failures: int,
-    max_tokens: int | None, keep_rejected: int, progress: bool | None, quiet: bool = False,
+    max_tokens: int | None, keep_rejected: int, progress: bool | None, quiet: bool = False, prune: bool = False,
 ) -> None:
     """Run the four-turn protocol for every pedestrian of the prompts not yet in the dump.
 
     Each finished conversation is appended to OUT/dump.jsonl at once (fsynced): a killed run, run
-    again with the same arguments, redoes nothing finished.
+    again with the same arguments, redoes nothing finished. Pedestrians of other folds already in the
+    dump are kept; --prune removes them.
     """
     from trajprep.zero.client import ClientOptions, prompt_targets, run_targets
     from trajprep.zero.dump import new_run
@@ -153,6 +156,7 @@ def run(
     try:
         stats = run_targets(
             targets, Path(out), options, run_record=record, on_start=started, on_update=bar.update, on_event=bar.say, notes=notes,
+            prune=prune,
         )
     finally:
         bar.close()
@@ -177,6 +181,12 @@ def run(
     if stats.stopped == "max_requests":
         left = stats.todo - stats.done
         click.echo(f"stopped at --max-requests {max_requests}: {left:,} pedestrians left; run again to continue", err=True)
+    dump = Path(out) / "dump.jsonl"
+    for fold, count in stats.others_removed.items():  # the dump is one file: what left it, fold by fold
+        click.echo(f"removed {count:,} pedestrians of fold {fold} from {dump}")
+    if stats.others_kept:
+        kept = sum(stats.others_kept.values())
+        click.echo(f"note: kept {kept:,} pedestrians of other selections in {dump} (fold {', '.join(stats.others_kept)}; --prune removes them)", err=True)
 
 
 @zero_shot.command("export-dump")

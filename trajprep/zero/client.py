@@ -45,7 +45,7 @@ import httpx
 import numpy as np
 
 from trajprep.zero.dump import (
-    DUMP, DumpRecord, DumpWriter, RejectedWriter, check_run_dir, cut_torn_tail, drop_orphan_rejected, locked, new_run, read_dump,
+    DUMP, DumpRecord, DumpWriter, RejectedWriter, check_run_dir, cut_torn_tail, drop_orphan_rejected, locked, new_run, prune_dump, read_dump,
     read_run, write_run,
 )
 from trajprep.zero.protocol import API_FAILURE_WAIT, MAX_RETRIES, RATE_LIMIT_WAIT, Conversation
@@ -127,6 +127,9 @@ class RunStats:
     length_cut: int = 0                   # replies with finish_reason "length" (valid or not)
     reasons: dict[str, int] = field(default_factory=dict)   # verdicts of this run's calls
     stopped: str | None = None            # why the run ended early ("max_requests"), if it did
+    # pedestrians of other selections (folds, --limit) in the dump, by fold: kept, or removed (prune)
+    others_kept: dict[str, int] = field(default_factory=dict)
+    others_removed: dict[str, int] = field(default_factory=dict)
 
     @property
     def tokens(self) -> int:
@@ -529,8 +532,14 @@ def run_targets(
     on_update: Callable[[RunStats, bool], None] | None = None,
     on_event: Event | None = None,
     notes: list[str] | None = None,
+    prune: bool = False,
 ) -> RunStats:
     """Run every target not yet in ``out/dump.jsonl`` (the run directory), resumably.
+
+    The one rule for output folders (docs/reliability.md): pedestrians of other selections (other
+    folds, or beyond this run's ``--limit``) already in the dump are kept (``stats.others_kept``);
+    with ``prune`` their lines (and rejected replies) are removed once this run has ended without an
+    error (``stats.others_removed``), and ``run.json`` then names this run's folds only.
 
     ``run_record``: the ``run.json`` of a new directory (default: model only). A directory whose
     dump holds a finished pedestrian must name the same model; one whose dump holds none (a run
@@ -575,15 +584,24 @@ def run_targets(
             notes.append(f"{out}: dropped the rejected replies of {dropped} pedestrian(s) not in the dump (an interrupted run)")
         todo = [t for t in targets if t.custom_id not in done]
         stats = RunStats(todo=len(todo), already_done=len(done))
+        others: dict[str, int] = {}
+        for r in records:
+            if r.target.custom_id not in by_id:
+                others[r.target.fold] = others.get(r.target.fold, 0) + 1
         if on_start:
             on_start(stats)
-        if not todo:
-            return stats
-        with DumpWriter(dump) as writer, RejectedWriter(out) as rejected:
-            asyncio.run(run_async(
-                todo, writer, options, stats, sleep=sleep or asyncio.sleep, rng=rng, transport=transport, on_update=on_update,
-                on_event=on_event, rejected=rejected,
-            ))
+        if todo:
+            with DumpWriter(dump) as writer, RejectedWriter(out) as rejected:
+                asyncio.run(run_async(
+                    todo, writer, options, stats, sleep=sleep or asyncio.sleep, rng=rng, transport=transport, on_update=on_update,
+                    on_event=on_event, rejected=rejected,
+                ))
+        if prune and others:
+            stats.others_removed = prune_dump(out, set(by_id))
+            run = read_run(out) or record
+            write_run(out, {**run, "folds": (run_record or {}).get("folds") or {}})
+        else:
+            stats.others_kept = others
     return stats
 
 

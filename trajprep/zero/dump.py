@@ -259,6 +259,29 @@ def drop_orphan_rejected(root: Path, done: set[str]) -> int:
     return len(lines) - len(keep) + torn
 
 
+def prune_dump(root: Path, keep: set[str]) -> dict[str, int]:
+    """Rewrite ``root/dump.jsonl`` with only the lines of the pedestrians in ``keep`` (their bytes as
+    they are), atomically, and drop the others' rejected replies: what ``zero-shot run --prune``
+    does to the pedestrians of other selections. Returns how many lines went, by fold."""
+    path = Path(root) / DUMP
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return {}
+    kept: list[bytes] = []
+    removed: dict[str, int] = {}
+    for line in data.splitlines(keepends=True):
+        value = json.loads(line)  # the run read and wrote every line of it under the lock
+        if value["custom_id"] in keep:
+            kept.append(line)
+        else:
+            removed[str(value["fold"])] = removed.get(str(value["fold"]), 0) + 1
+    if removed:
+        write_text_atomic(path, b"".join(kept).decode("utf-8"))
+        drop_orphan_rejected(root, keep)
+    return removed
+
+
 def verdict_lines(records: list[DumpRecord], rejected: list[dict], *, examples: int = 2, width: int = 160) -> list[str]:
     """What the model's calls were judged (summed over the dump's turns), then up to ``examples``
     kept rejected replies per verdict (``rejected.jsonl``, only pedestrians in the dump).
