@@ -111,4 +111,10 @@ def ingest(
         manifest = write_store(
             od, produced, data_root=data_root, options=used, input_hashes=hashes, fresh=overwrite
         )
+        if any("spec" in used[name] for name in produced):
+            from trajprep.captioning.user import enter_spec_captions
+
+            # a spec's captions go where every caption is, source user (docs/own-data.md)
+            if enter_spec_captions(od, [n for n in produced if "spec" in used[n]]):
+                manifest = read_manifest(out)  # it records captions.parquet now
     return IngestResult(out, tuple(todo), tuple(unchanged), manifest)

@@ -4,7 +4,7 @@ Every command that writes a directory (ingest, caption and label into the store,
 train) goes through :class:`OutputDir`:
 
 - **Ownership.** ``DIR/.trajprep-owned.json`` (the ledger) names the directory's kind (``store``,
-  ``corpus``, ``tokenizer``, ``tracks``) and every file trajprep wrote there. A new or empty directory is claimed;
+  ``corpus``, ``tokenizer``, ``tracks``, ``predictions``) and every file trajprep wrote there. A new or empty directory is claimed;
   a non-empty one without a ledger, or with another kind's ledger, is refused. A file that exists
   but is not in the ledger is never overwritten or deleted (:class:`OwnershipError` names it). A file
   is entered in the ledger *before* it is renamed into place, so a crash can leave a ledger entry
@@ -17,6 +17,20 @@ train) goes through :class:`OutputDir`:
 - **Locking.** ``DIR/.trajprep.lock`` is held with ``flock`` (exclusive to write, shared to read)
   while a command works: a second writer is refused with the holder's pid and command; the kernel
   drops the lock of a process that dies, so a stale lock is simply taken over.
+- **Other selections** (the one rule of docs/reliability.md). A run replaces the files of its own
+  selection (folds, phases, variants, model types...) and keeps what trajprep wrote there for
+  another; ``--prune`` removes those, each printed. A command that writes an output folder (a new
+  one, e.g. predictions, too) does, with ``mine`` its selection's relative paths::
+
+      with OutputDir(out, "predictions", protected={"the store": store}) as od:
+          for rel in mine:
+              od.write_text(rel, text_of(rel))                   # or od.atomic(rel)
+          others = od.settle({*mine, MANIFEST}, prune)           # Others(kept=...) or Others(removed=...)
+          od.write_text(MANIFEST, manifest_of(mine, others.kept))  # list the kept files too
+      report_others(out, others.kept, others.removed)            # trajprep.commands.common
+
+  and takes ``@prune_option`` (``trajprep.commands.common``) on its click command. ``settle`` never
+  touches a file outside the ledger.
 
 >>> import tempfile, pathlib
 >>> root = pathlib.Path(tempfile.mkdtemp()) / "out"
@@ -45,7 +59,7 @@ LEDGER = ".trajprep-owned.json"
 LOCK = ".trajprep.lock"
 TMP_PREFIX = ".trajprep-tmp-"
 LEDGER_FORMAT = 1
-KINDS = ("store", "corpus", "tokenizer", "tracks")  # tracks: interchange files (trajprep tracks export)
+KINDS = ("store", "corpus", "tokenizer", "tracks", "predictions")  # tracks: interchange files (trajprep tracks export)
 
 
 @dataclass(frozen=True)

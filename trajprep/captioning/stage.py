@@ -31,8 +31,9 @@ from captions.pipeline import CaptionRequest, SceneImage, caption_images, relati
 from captions.published import COMPUTABLE
 from trajprep.captioning.errors import ImageChangedError, caption_errors
 from trajprep.captioning.images import StoreImages
-from trajprep.captioning.table import STORE_CAPTIONS_SCHEMA, write_store_captions
+from trajprep.captioning.table import STORE_CAPTIONS_SCHEMA, USER, read_store_captions, write_store_captions
 from trajprep.errors import StoreError
+from trajprep.integrity import DamagedFileError
 from trajprep.paths import cache_dir
 from trajprep.store import Scene, TrackStore
 
@@ -48,6 +49,7 @@ class DatasetCount:
     images: int = 0
     from_cache: int = 0
     computed: int = 0
+    user: int = 0               # scenes keeping a user caption (``--text`` or the spec's)
 
 
 @dataclass
@@ -90,6 +92,19 @@ def _images(track_store: TrackStore, scenes: list[Scene]) -> dict[str, _Image]:
     return images
 
 
+def _user_rows(track_store: TrackStore, datasets: Sequence[str]) -> dict[tuple[str, str, str], dict]:
+    """The user captions ``captions.parquet`` holds for ``datasets`` (none when it is missing; a
+    damaged file is left to the write, which names it)."""
+    try:
+        table = read_store_captions(track_store.root, track_store.manifest)
+    except DamagedFileError:
+        return {}
+    if table is None:
+        return {}
+    table = table.filter((pl.col("source") == USER) & pl.col("dataset").is_in(list(datasets)))
+    return {(r["dataset"], r["scene"], r["subset"]): r for r in table.select(list(STORE_CAPTIONS_SCHEMA)).iter_rows(named=True)}
+
+
 def caption_store(
     store: str | os.PathLike[str],
     *,
@@ -129,6 +144,14 @@ def _caption_store(store: str | os.PathLike[str], datasets: Sequence[str] | None
         raise StoreError(f"{track_store.root}: datasets not in the store: {', '.join(unknown)} (have: {', '.join(track_store.datasets)})")
 
     scenes = [scene for name in names for scene in track_store.scenes(name)]
+    # a user caption (--text, the spec's) stays: it is what the user said the scene is; --recompute
+    # replaces it where there is an image to caption
+    kept_user = {
+        key: row for key, row in _user_rows(track_store, names).items()
+        if not (request.recompute and track_store.scene(*key).image_path is not None)
+    }
+    scenes_user = [s for s in scenes if (s.dataset, s.scene, s.subset) in kept_user]
+    scenes = [s for s in scenes if (s.dataset, s.scene, s.subset) not in kept_user]
     with_image = [s for s in scenes if s.image_path is not None]
     run_no_image = [f"{s.dataset}/{s.scene}/{s.subset}" for s in scenes if s.image_path is None]
     images = _images(track_store, with_image)
@@ -148,6 +171,10 @@ def _caption_store(store: str | os.PathLike[str], datasets: Sequence[str] | None
 
     rows = []
     per_dataset = {name: DatasetCount() for name in names}
+    for scene in scenes_user:
+        rows.append(kept_user[(scene.dataset, scene.scene, scene.subset)])
+        per_dataset[scene.dataset].scenes += 1
+        per_dataset[scene.dataset].user += 1
     for digest, image in images.items():
         entry = result.entry(digest)
         for dataset in {s.dataset for s in image.scenes}:

@@ -47,9 +47,9 @@ STORE_CAPTIONS_SCHEMA: dict[str, pl.DataType] = {
     "image_path": pl.Utf8,      # relative to the store's data root
     "image_sha256": pl.Utf8,
     "caption": pl.Utf8,
-    "captioner": pl.Utf8,       # the --source it was asked for: blip2, chatgpt4, minigpt2, minigpt4
-    "source": pl.Utf8,          # paper (published text) | computed
-    "model": pl.Utf8,
+    "captioner": pl.Utf8,       # the --source it was asked for: blip2, chatgpt4, minigpt2, minigpt4; user (a user's text)
+    "source": pl.Utf8,          # paper (published text) | computed | user (the spec's or `caption --text`)
+    "model": pl.Utf8,           # a user caption: "spec" (the spec's caption key) or "--text"
     "revision": pl.Utf8,
     "prompt": pl.Utf8,
     "settings": pl.Utf8,        # JSON of the explicit generation settings
@@ -58,6 +58,16 @@ STORE_CAPTIONS_SCHEMA: dict[str, pl.DataType] = {
     "model_commit": pl.Utf8,
     "created_at": pl.Datetime("us", "UTC"),
 }
+
+# A caption a user gave (`trajprep caption --text`, or the spec's `caption` / `[captions]`): recorded
+# with captioner and source "user" and, in the model column, where it came from. It needs no image; a
+# scene that has one records its sha256, so the caption follows the image like every other.
+USER = "user"
+FROM_SPEC = "spec"
+FROM_TEXT = "--text"
+
+# What a scene without an image needs: a caption in the user's words (the command printed names it)
+TEXT_FIX = ("--text", "<caption>")
 
 # Columns a captions.parquet written by an older trajprep lacks: read as null.
 LATER_COLUMNS = ("dtype", "weights")
@@ -103,7 +113,9 @@ def write_store_captions(store_root: Path, rows: pl.DataFrame, replaced_datasets
         return _merge_captions(store_out, path, rows, replaced)
 
 
-def _merge_captions(store_out: OutputDir, path: Path, rows: pl.DataFrame, replaced: set[str]) -> Path:
+def _merge_captions(store_out: OutputDir, path: Path, rows: pl.DataFrame, replaced: set[str], drop: pl.Expr | None = None) -> Path:
+    """Write the old table's rows but those of ``replaced`` datasets (or, given ``drop``, but the rows
+    it selects), and ``rows``."""
     store_root = store_out.root
     manifest = read_manifest(store_root)
     try:
@@ -111,12 +123,13 @@ def _merge_captions(store_out: OutputDir, path: Path, rows: pl.DataFrame, replac
     except DamagedFileError:
         # a damaged file is replaced only by a run that captions every dataset it held
         held = set(manifest.get(FILES, {}).get(CAPTIONS_FILE, {}).get("datasets") or manifest["datasets"])
-        if not held <= replaced:
+        if drop is not None or not held <= replaced:
             raise
         old = None
     parts = [rows.select(list(STORE_CAPTIONS_SCHEMA)).cast(STORE_CAPTIONS_SCHEMA)]
     if old is not None:
-        parts.insert(0, old.filter(~pl.col("dataset").is_in(sorted(replaced))).select(list(STORE_CAPTIONS_SCHEMA)).cast(STORE_CAPTIONS_SCHEMA))
+        gone = pl.col("dataset").is_in(sorted(replaced)) if drop is None else drop
+        parts.insert(0, old.filter(~gone).select(list(STORE_CAPTIONS_SCHEMA)).cast(STORE_CAPTIONS_SCHEMA))
     table = pl.concat(parts).sort("dataset", "scene", "subset")
     with store_out.atomic(CAPTIONS_FILE) as tmp:
         write_parquet(table, tmp)
@@ -125,11 +138,40 @@ def _merge_captions(store_out: OutputDir, path: Path, rows: pl.DataFrame, replac
     return path
 
 
+def write_user_captions(store_root: Path, rows: pl.DataFrame) -> Path:
+    """Enter user captions (``rows``, one per scene) in ``STORE/captions.parquet``, replacing what the
+    table held for those scenes and nothing else, atomically under the store's lock."""
+    with open_store_output(Path(store_root)) as store_out:
+        return merge_user_captions(store_out, rows)
+
+
+def merge_user_captions(store_out: OutputDir, rows: pl.DataFrame, *, spec_dataset: str | None = None) -> Path:
+    """:func:`write_user_captions` into a store whose lock is held (``ingest``). ``spec_dataset``:
+    the spec's captions of that dataset are all in ``rows``, so its earlier spec captions go too."""
+    if rows.filter(pl.col("caption").str.strip_chars() == "").height:
+        raise CaptionError(f"{store_out.root / CAPTIONS_FILE}: refusing to write an empty caption")
+    keys = pl.concat_str(["dataset", "scene", "subset"], separator="/")
+    drop = keys.is_in(rows.select(keys.alias("k"))["k"].to_list())
+    if spec_dataset is not None:
+        drop = drop | ((pl.col("dataset") == spec_dataset) & (pl.col("source") == USER) & (pl.col("model") == FROM_SPEC))
+    return _merge_captions(store_out, store_out.root / CAPTIONS_FILE, rows, set(), drop)
+
+
+def user_captioned(store: TrackStore, keys: Iterable[SceneKey]) -> set[SceneKey]:
+    """The scenes among ``keys`` that have a user caption in ``captions.parquet`` (they need no image)."""
+    table = read_store_captions(store.root, store.manifest)
+    if table is None:
+        return set()
+    user = {(r["dataset"], r["scene"], r["subset"]) for r in table.filter(pl.col("source") == USER).select("dataset", "scene", "subset").iter_rows(named=True)}
+    return user & set(keys)
+
+
 def made_with(table: pl.DataFrame) -> dict[str, list[str]]:
-    """``{dataset: trajprep caption options}`` of a captions table (its first scene's), so that the
-    store manifest can say how to caption a damaged file's datasets again."""
+    """``{dataset: trajprep caption options}`` of a captions table (its first captioned scene's; a
+    user caption's only when the dataset has nothing else), so that the store manifest can say how to
+    caption a damaged file's datasets again."""
     out: dict[str, list[str]] = {}
-    for row in table.iter_rows(named=True):
+    for row in table.sort(pl.col("source") == USER).iter_rows(named=True):
         if row["dataset"] not in out:
             out[row["dataset"]] = list(caption_options(row))
     return out
@@ -180,7 +222,12 @@ def caption_options(row: dict) -> tuple[str, ...]:
 
     >>> caption_options({"captioner": "blip2", "model": "/m", "revision": "", "prompt": "", "settings": '{"num_beams":2}', "source": "computed", "dtype": "float32"})
     ('--model', '/m', '--num-beams', '2', '--dtype', 'float32')
+    >>> caption_options({"captioner": "user", "source": "user", "model": "--text", "scene": "01Aug", "caption": "a hall."})
+    ('--text', 'a hall.', '--scene', '01Aug')
     """
+    if row["source"] == USER:
+        # the spec's caption is entered again by an ingest of the spec; a --text one by the same --text
+        return () if row["model"] == FROM_SPEC else ("--text", row["caption"], "--scene", row["scene"])
     if row["captioner"] != COMPUTABLE:
         return ("--source", row["captioner"])
     options: list[str] = []
@@ -244,18 +291,30 @@ def _collect(track_store: TrackStore, scenes: list[Scene], source: str | None) -
     stored_by_key: dict[SceneKey, dict] = {}
     if stored is not None:
         stored_by_key = {(r["dataset"], r["scene"], r["subset"]): r for r in stored.iter_rows(named=True)}
-    stored_datasets = {k[0] for k in stored_by_key}
+    # a dataset a caption run covered: each scene's row or a problem (no published file mixed in);
+    # a user caption is its scene's whatever covers the dataset
+    stored_datasets = {k[0] for k, r in stored_by_key.items() if r["source"] != USER}
     images = StoreImages(track_store)  # one per call: a file without an ingest record is hashed once
     out: list[dict[str, str]] = []
     problems: list[_Problem] = []
     for scene in scenes:
         key = (scene.dataset, scene.scene, scene.subset)
         name = "/".join(key)
+        row = stored_by_key.get(key)
+        if row is not None and row["source"] == USER:
+            if source is not None and source != USER:
+                problems.append(_Problem(name, scene.dataset, f"{CAPTIONS_FILE} holds a user caption, not {source}", False, ("--source", source)))
+            elif (current := images.sha256(scene)) != row["image_sha256"]:
+                now = "the store has no image for it" if scene.image_path is None else f"the store's {images.relative(scene.image_path)} is {_short(current)}"
+                reason = f"{CAPTIONS_FILE} user caption given for image {_short(row['image_sha256'])}, {now}"
+                problems.append(_Problem(name, scene.dataset, reason, True, caption_options(row)))
+            else:
+                out.append({"dataset": key[0], "scene": key[1], "subset": key[2], "caption": row["caption"], "origin": CAPTIONS_FILE})
+            continue
         if scene.dataset in stored_datasets:
-            row = stored_by_key.get(key)
             if row is None:
                 no_image = "; the scene has no image" if scene.image_path is None else ""
-                problems.append(_Problem(name, scene.dataset, f"not in {CAPTIONS_FILE}{no_image}", False))
+                problems.append(_Problem(name, scene.dataset, f"not in {CAPTIONS_FILE}{no_image}", False, TEXT_FIX if scene.image_path is None else ()))
             elif source is not None and row["captioner"] != source:
                 problems.append(_Problem(name, scene.dataset, f"{CAPTIONS_FILE} holds a {row['captioner']} caption, not {source}", False, ("--source", source)))
             elif (current := images.sha256(scene)) != row["image_sha256"]:
@@ -280,7 +339,7 @@ def _fallback(track_store: TrackStore, images: StoreImages, scene: Scene, source
     name = f"{scene.dataset}/{scene.scene}/{scene.subset}"
     options = () if source == COMPUTABLE else ("--source", source)
     if scene.image_path is None:
-        return None, _Problem(name, scene.dataset, f"no image, and no {CAPTIONS_FILE}", False, options), ""
+        return None, _Problem(name, scene.dataset, f"no image, and no {CAPTIONS_FILE}", False, TEXT_FIX), ""
     path = caption_file(scene.image_path, source)
     try:
         text = read_caption_file(path)

@@ -12,7 +12,11 @@ from trajprep.commands.common import store_option
 
 @click.command("caption")
 @store_option
-@click.option("--datasets", "datasets", multiple=True, help="Datasets to caption (repeat or comma-separate; default: all in the store).")
+@click.option("--datasets", "--dataset", "datasets", multiple=True, help="Datasets to caption (repeat or comma-separate; default: all in the store).")
+@click.option("--text", default=None, help="Record this caption (your own words, one line) for the scenes of --dataset, or of its --scene / --image-group: "
+              "no model, no image needed (source 'user').")
+@click.option("--scene", "scenes", multiple=True, help="With --text: only these scenes of the dataset (every subset; repeat or comma-separate).")
+@click.option("--image-group", "image_groups", multiple=True, help="With --text: only the scenes of these image groups (repeat or comma-separate).")
 @click.option("--source", type=click.Choice(list(SOURCES)), default=COMPUTABLE, show_default=True, help="Captioner: blip2 (computed, seeded with the paper's texts) or a published-only one.")
 @click.option("--model", default=None, help=f"Checkpoint: a local directory or a hub id.  [default: {DEFAULT_MODEL}]")
 @click.option("--revision", default=None, help="Hub revision (branch, tag or commit); part of the cache key when given.")
@@ -46,9 +50,24 @@ def caption(
     no_repeat_ngram_size: int | None,
     cache: str | None,
     recompute: bool,
+    text: str | None = None,
+    scenes: tuple[str, ...] = (),
+    image_groups: tuple[str, ...] = (),
 ) -> None:
-    """Caption the reference image of every scene in the store into STORE/captions.parquet."""
+    """Caption the reference image of every scene in the store into STORE/captions.parquet.
+
+    With --text, record your own caption instead (a dataset without a scene image gets the context
+    variants of the corpus this way); a model run keeps such captions (--recompute replaces those of
+    scenes with an image).
+    """
     names = [n for item in datasets for n in item.split(",") if n]
+    if text is not None:
+        _caption_text(store, text, names, scenes, image_groups)
+        return
+    if scenes or image_groups:
+        from trajprep.captioning.errors import CaptionError
+
+        raise CaptionError("--scene and --image-group choose the scenes of a --text caption; a model run captions whole datasets (--datasets)")
     settings = GenerationSettings(
         max_new_tokens=max_new_tokens,
         min_new_tokens=min_new_tokens,
@@ -72,11 +91,24 @@ def caption(
         recompute=recompute,
     )
     for name, count in run.per_dataset.items():
-        click.echo(f"{name}: {count.scenes} scenes, {count.images} images ({count.from_cache} from cache, {count.computed} computed)")
+        user = f", {count.user} keep a user caption" if count.user else ""
+        click.echo(f"{name}: {count.scenes} scenes, {count.images} images ({count.from_cache} from cache, {count.computed} computed){user}")
     if run.no_image:
-        click.echo(f"{len(run.no_image)} scenes have no image and no caption: {', '.join(run.no_image[:8])}{' ...' if len(run.no_image) > 8 else ''}")
+        click.echo(f"{len(run.no_image)} scenes have no image and no caption: {', '.join(run.no_image[:8])}{' ...' if len(run.no_image) > 8 else ''}"
+                   " (give one: trajprep caption --text '...' --dataset D [--scene S])")
     click.echo(f"images: {run.images} ({run.from_cache} from cache, of which {run.from_paper} published; {run.computed} computed)")
     if run.paper_identical or run.paper_different:
         click.echo(f"recomputed vs published: {run.paper_identical} identical, {run.paper_different} different")
     click.echo(f"cache: {run.cache_file}")
+    click.echo(f"captions: {run.store_file}")
+
+
+def _caption_text(store: str, text: str, datasets: list[str], scenes: tuple[str, ...], image_groups: tuple[str, ...]) -> None:
+    from trajprep.captioning.user import caption_text
+    from trajprep.commands.common import names
+
+    run = caption_text(store, text, datasets, scenes=names(scenes), image_groups=names(image_groups))
+    for dataset, keys in run.scenes.items():
+        shown = ", ".join(keys[:8]) + (" ..." if len(keys) > 8 else "")
+        click.echo(f"{dataset}: {len(keys)} scenes captioned with your text (source user): {shown}")
     click.echo(f"captions: {run.store_file}")

@@ -98,7 +98,7 @@ def export(
         raise ExportError(next(iter(problems.values())))
     if problems:
         chosen = tuple(v for v in chosen if v.name not in problems)
-        click.echo(f"note: left out {', '.join(problems)} (the data has no homography or scene image for them; see --variants)", err=True)
+        click.echo(f"note: left out {', '.join(problems)} (the data has no homography or scene image, or no caption, for them; see --variants)", err=True)
     window = default_window(split) if min_peds is None else replace(default_window(split), min_peds=min_peds)
     options = ExportOptions(
         variants=chosen, profile=profile, jobs=jobs, compress=compress, window=window, split=split,

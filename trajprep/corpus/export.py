@@ -226,32 +226,57 @@ def split_phases(store: TrackStore, split: str, folds: Sequence[str] | None = No
 def variant_problems(store: TrackStore, phases: Sequence[PhaseSpec], variants: Sequence[Variant]) -> dict[str, str]:
     """Why each variant the phases' scenes cannot give can't be exported (variant name -> one line).
 
-    Pixel variants need a homography and a scene image (its size); every other variant but
-    ``meter-nocontext`` needs a caption, so a scene image (the caption is made from it). A spec dataset's line names its spec file and the key.
+    Pixel variants need a homography and a scene image (its size): a caption alone makes no pixels.
+    Every other variant but ``meter-nocontext`` needs a caption: a scene image to caption, or a
+    caption in the user's words (``trajprep caption --text``, the spec's ``caption``), which needs
+    no image. A spec dataset's line names its spec file and the key.
     """
+    from trajprep.captioning.table import user_captioned
+
     problems: dict[str, str] = {}
     scenes = {(p.dataset, p.scene, p.subset) for ph in phases for p in ph.parts}
-    lacking: dict[str, set[str]] = {"homography": set(), "image": set()}
+    lacking: dict[str, set[str]] = {"homography": set(), "image": set(), "caption": set()}
+    no_image = set()
     for key in sorted(scenes):
         scene = store.scene(*key)
         if scene.homography is None:
             lacking["homography"].add(key[0])
         if scene.image_path is None or scene.image_width is None:
             lacking["image"].add(key[0])
+            no_image.add(key)
+    if no_image:
+        for key in no_image - user_captioned(store, no_image):
+            lacking["caption"].add(key[0])
 
     def where(dataset: str) -> str:
         spec = store.manifest["datasets"].get(dataset, {}).get("options", {}).get("spec")
         return f"the spec {spec['path']} of {dataset}" if spec else f"dataset {dataset}"
 
+    said = {
+        "homography": "no homography or scale (key homography / scale)",
+        "image": "no scene image (key image)",
+        "caption": "no scene image to caption and no caption given",
+    }
     for v in variants:
         # the paper puts the caption in every prompt but a -nocontext forecast's (Variant's docstring)
-        needs = {"homography", "image"} if v.units == "pixel" else {"image"} if v.context or v.multimodal else set()
-        missing = [n for n in ("homography", "image") if n in needs and lacking[n]]
-        if missing:
-            datasets = sorted(set().union(*(lacking[n] for n in missing)))
-            keys = " and ".join({"homography": "no homography or scale (key homography / scale)", "image": "no scene image (key image)"}[n] for n in missing)
-            why = "pixel coordinates" if v.units == "pixel" else "a caption of the scene image"
-            problems[v.name] = f"variant {v.name} needs {why}: {'; '.join(where(d) for d in datasets)} gives {keys}; meter-nocontext needs neither"
+        needs = ("homography", "image") if v.units == "pixel" else ("caption",) if v.context or v.multimodal else ()
+        missing = [n for n in needs if lacking[n]]
+        if not missing:
+            continue
+        datasets = sorted(set().union(*(lacking[n] for n in missing)))
+        spec_only = all(store.manifest["datasets"].get(d, {}).get("options", {}).get("spec") for d in datasets)
+        # a spec's user is told its keys
+        told = {**said, "caption": "no scene image to caption (key image) and no caption (key caption / [captions])"} if spec_only else said
+        gives = "; ".join(where(d) for d in datasets) + " gives " + " and ".join(told[n] for n in missing)
+        if v.units == "pixel":
+            problems[v.name] = (
+                f"variant {v.name} needs pixel coordinates: {gives}; a pixel variant needs a scene image and a mapping "
+                "(a caption alone does not make pixels); the meter variants do not"
+            )
+        else:
+            fix = f"give one: `trajprep caption --store {store.root} --text '...' --dataset {','.join(datasets)}`"
+            fix += " or in the spec" if spec_only else ""
+            problems[v.name] = f"variant {v.name} needs a caption of the scene: {gives}; {fix}; meter-nocontext needs neither"
     return problems
 
 

@@ -60,8 +60,10 @@ MAX_FRAME_RATE = 1e6
 MAX_GAP_S = 1e7
 
 # Settings a files entry or a [scenes.NAME] table may override (most specific wins: scene, files, top).
-SCENE_SETTINGS = ("frame_rate", "frame_step", "units", "scale", "homography", "axes", "image", "image_group", "resample")
-TOP_KEYS = ("name", "description", "files", "format", "columns", "keep_classes", "scenes", "splits", *SCENE_SETTINGS)
+SCENE_SETTINGS = ("frame_rate", "frame_step", "units", "scale", "homography", "axes", "image", "image_group", "resample", "caption")
+TOP_KEYS = ("name", "description", "files", "format", "columns", "keep_classes", "scenes", "captions", "splits", *SCENE_SETTINGS)
+# A caption goes into every context prompt of its scene (the paper's are one sentence of ~60 characters).
+MAX_CAPTION_CHARS = 1000
 FILES_KEYS = ("glob", "exclude", "subset", "scene_pattern", *SCENE_SETTINGS)
 FORMAT_KEYS = ("type", "delimiter", "header", "comment", "missing", "on_missing")
 COLUMN_KEYS = ("frame", "time", "agent", "x", "y", "class", "scene")
@@ -160,6 +162,7 @@ class SceneSettings:
     image_group: str | None
     method: str
     max_gap_s: float
+    caption: str | None = None   # the scene's caption in the user's words (stripped)
 
     def axis_matrix(self) -> np.ndarray | None:
         """The 3x3 map of the axis swap/flip applied to metres (None: identity)."""
@@ -197,6 +200,22 @@ class DatasetSpec:
     settings: Mapping[str, Any]                    # the top level's SCENE_SETTINGS
     scenes: Mapping[str, Mapping[str, Any]]        # [scenes.NAME] overrides
     splits: tuple[SplitDef, ...]
+    captions: Mapping[str, str] = field(default_factory=dict)  # [captions]: image group (or scene) -> caption
+
+    def scene_caption(self, files: FilesSpec, scene: str, group: str) -> tuple[str, str] | None:
+        """The caption of ``scene`` (image group ``group``: its own name when it has none) and the key
+        that gives it: its ``[scenes.NAME]`` table, then ``[captions]``, then its files entry, then the
+        top level (most specific first)."""
+        own = self.scenes.get(scene, {}).get("caption")
+        if own is not None:
+            return own.strip(), f"scenes.{scene}.caption"
+        if group in self.captions:
+            return self.captions[group], f"captions.{group}"
+        if "caption" in files.settings:
+            return files.settings["caption"].strip(), f"files[{files.index}].caption"
+        if "caption" in self.settings:
+            return self.settings["caption"].strip(), "caption"
+        return None
 
     def scene_settings(self, files: FilesSpec, scene: str) -> SceneSettings:
         """The settings of ``scene`` read through ``files`` (checked at parse time for every combination)."""
@@ -265,8 +284,24 @@ def parse_spec(raw: Mapping[str, Any], path: str | Path = "<spec>", *, sha256: s
             if columns.time is None and merged.get("frame_rate") is None:
                 raise SpecError(p, "frame_rate", "missing required key (a frame column needs the frame rate; or give columns.time in seconds)")
     splits = _splits(p, raw.get("splits"), name)
+    captions_raw = raw.get("captions", {})
+    if not isinstance(captions_raw, Mapping):
+        raise SpecError(p, "captions", 'must be a table of image group (or scene) = "caption"')
+    captions = {str(group): _caption(p, f"captions.{group}", text) for group, text in captions_raw.items()}
     digest = sha256 or hashlib.sha256(json.dumps(raw, sort_keys=True).encode()).hexdigest()
-    return DatasetSpec(name, description, p, digest, raw, files, fmt, columns, keep, top, scenes, splits)
+    return DatasetSpec(name, description, p, digest, raw, files, fmt, columns, keep, top, scenes, splits, captions)
+
+
+def _caption(p: str, key: str, value: Any) -> str:
+    """A caption: one line of text, not empty, at most MAX_CAPTION_CHARS (returned stripped)."""
+    text = _string(p, key, value, nonempty=True).strip()
+    if not text:
+        raise SpecError(p, key, "an empty caption")
+    if any(ord(c) < 32 or ord(c) == 127 or c in "\u2028\u2029\x85" for c in text):
+        raise SpecError(p, key, "a caption is one line of text (it has a line break or another control character)")
+    if len(text) > MAX_CAPTION_CHARS:
+        raise SpecError(p, key, f"a caption of {len(text):,} characters (at most {MAX_CAPTION_CHARS:,})")
+    return text
 
 
 # ---------------------------------------------------------------- pieces
@@ -411,6 +446,8 @@ def _settings(p: str, prefix: str, table: Mapping[str, Any]) -> dict[str, Any]:
                 _bool(p, f"{k}.{a}", v)
         elif key in ("image", "image_group"):
             _string(p, k, value, nonempty=True)
+        elif key == "caption":
+            _caption(p, k, value)
         elif key == "resample":
             if not isinstance(value, Mapping):
                 raise SpecError(p, k, "must be a table {method, max_gap_s}")
@@ -474,6 +511,7 @@ def _resolve(p: str, merged: Mapping[str, Any], where: str) -> SceneSettings:
         image_group=merged.get("image_group"),
         method=resample.get("method", "auto"),
         max_gap_s=float(resample.get("max_gap_s", DEFAULT_MAX_GAP_S)),
+        caption=None if merged.get("caption") is None else merged["caption"].strip(),
     )
 
 

@@ -495,6 +495,10 @@ class SpecReader(Reader):
         have = {(sf.scene, sf.files.subset) for sf in self.scene_files(data_root)}
         for split in self.spec.splits:
             self._check_split_scenes(split, have)
+        groups = {self.spec.scene_settings(sf.files, sf.scene).image_group or sf.scene for sf in self.scene_files(data_root)}
+        for group in self.spec.captions:
+            if group not in groups:
+                raise SpecError(self.spec.path, f"captions.{group}", f"no scene has the image group (or, without one, the name) {group!r} (have: {', '.join(sorted(groups))})")
         return existing_inputs(files)
 
     def _check_split_scenes(self, split: SplitDef, have: set[tuple[str, str]]) -> None:
@@ -550,6 +554,9 @@ class SpecReader(Reader):
                 metadata["missing_positions"] = {"rows": rows.missing, "agents": rows.missing_agents, "meaning": spec.format.on_missing}
             if rows.dropped_classes:
                 metadata["dropped_classes_rows"] = rows.dropped_classes
+            caption = spec.scene_caption(sf.files, sf.scene, s.image_group or sf.scene)
+            if caption is not None:  # ingest enters it in captions.parquet (source user)
+                metadata["caption"] = {"text": caption[0], "key": caption[1]}
             record = SceneRecord(sf.scene, sf.files.subset, sf.path, fps, frame_step, "px" if s.units == "px" else "m", h_store,
                                  image_path=image, image_group=group, image_wh=wh, metadata=metadata)
             agent_class = "pedestrian" if out["classes"] is None else out["classes"]
