@@ -250,10 +250,12 @@ def test_resume_skips_finished_files(eth_ucy_store: Path, cli, tmp_path: Path) -
 def test_other_selections_are_kept_and_pruned_only_on_request(eth_ucy_store: Path, cli, tmp_path: Path) -> None:
     """Issue #31's one rule: an export of other folds, phases or variants into one --out keeps the
     earlier files, their manifest entries and trainer config (a note says how many); --prune removes
-    exactly those (each printed), drops their entries and config, and leaves this selection's bytes."""
+    exactly those (each printed), drops their entries and config, and leaves this selection's bytes
+    and a file trajprep did not write."""
     base = ["export", "--store", eth_ucy_store, "--out", tmp_path, "--phases", "test"]
     cli(*base, "--folds", "eth", "--variants", "pixel-nocontext")
     eth = (tmp_path / "eth-test-8-12-pixel-nocontext.json").read_bytes()
+    (tmp_path / "notes.txt").write_text("mine")  # not trajprep's: never removed, --prune included
     proc = cli(*base, "--folds", "hotel", "--variants", "meter-nocontext")
     assert "note: kept 2 files of other selections" in proc.stderr and "removed" not in proc.stdout
     assert (tmp_path / "eth-test-8-12-pixel-nocontext.json").read_bytes() == eth
@@ -267,7 +269,7 @@ def test_other_selections_are_kept_and_pruned_only_on_request(eth_ucy_store: Pat
     assert removed == [f"removed {tmp_path / 'eth-test-8-12-pixel-nocontext.json'}", f"removed {tmp_path / 'lmtraj-config-pixel.json'}"]
     assert (tmp_path / "hotel-test-8-12-meter-nocontext.json").read_bytes() == hotel
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".trajprep")) == [
-        "README.md", "hotel-test-8-12-meter-nocontext.json", "lmtraj-config-meter.json", "manifest.json"]
+        "README.md", "hotel-test-8-12-meter-nocontext.json", "lmtraj-config-meter.json", "manifest.json", "notes.txt"]
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert list(manifest["files"]) == ["hotel-test-8-12-meter-nocontext.json"] and list(manifest["trainer_configs"]) == ["lmtraj-config-meter.json"]
 

@@ -193,12 +193,13 @@ def test_cli_refuses_foreign_directory_and_reruns_deterministically(eth_ucy_stor
 def test_another_selection_is_kept_and_pruned_only_on_request(eth_ucy_store: Path, tmp_path: Path, cli) -> None:
     """Issue #31: `--folds eth --phases test`, then `--folds hotel --phases test` into one --out keeps
     eth/test/ (a note on stderr says so; the manifest lists both selections' files); re-writing hotel
-    replaces its own file only; --prune removes eth's file (printed on stdout), its emptied folders
-    and its manifest entry, and keeps hotel's bytes."""
+    replaces its own file only; --prune removes eth's file (printed on stdout) and its manifest entry,
+    keeps hotel's bytes, and leaves a file trajprep did not write in eth/test/ (and so that folder)."""
     out = tmp_path / "out"
     args = ("tracks", "export", "--store", eth_ucy_store, "--out", out, "--format", "sgan", "--split", "leave-one-out", "--phases", "test")
     cli(*args, "--folds", "eth")
     eth = (out / "eth/test/biwi_eth.txt").read_bytes()
+    (out / "eth/test/README.txt").write_text("mine")  # not trajprep's: never removed, --prune included
     proc = cli(*args, "--folds", "hotel")
     assert proc.stdout.startswith("wrote 1 sgan files (6,543 track rows)")
     assert "note: kept 1 file of other selections" in proc.stderr and "removed" not in proc.stdout
@@ -211,7 +212,8 @@ def test_another_selection_is_kept_and_pruned_only_on_request(eth_ucy_store: Pat
     assert [e["selection"]["folds"] for e in json.loads((out / "manifest.json").read_text())["exports"]] == [["eth"], ["hotel"]]
     proc = cli(*args, "--folds", "hotel", "--prune")
     assert f"removed {out / 'eth/test/biwi_eth.txt'}" in proc.stdout and "note: kept" not in proc.stderr
-    assert not (out / "eth").exists() and (out / "hotel/test/biwi_hotel.txt").read_bytes() == hotel
+    assert sorted(p.name for p in (out / "eth").rglob("*")) == ["README.txt", "test"]  # its folder stays for it
+    assert (out / "eth/test/README.txt").read_text() == "mine" and (out / "hotel/test/biwi_hotel.txt").read_bytes() == hotel
     manifest = json.loads((out / "manifest.json").read_text())
     assert list(manifest["files"]) == ["hotel/test/biwi_hotel.txt"] and manifest["removed"] == ["eth/test/biwi_eth.txt"]
     assert "eth/test/biwi_eth.txt" not in OutputDir.read_ledger(out)["files"]

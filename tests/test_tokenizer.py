@@ -379,11 +379,13 @@ def test_other_model_types_are_kept_and_pruned_only_on_request(eth_corpus: Path,
     """Issue #31's one rule: training other types into a directory of subdirectories keeps the
     earlier ones (a note says so; the top report lists every row), re-training a type replaces its
     own files; one model at the top of such a directory is refused (exit 2, nothing changed); --prune
-    removes the other types' files (each printed) and their emptied subdirectory."""
+    removes the other types' files (each printed) and their emptied subdirectory, never a file
+    trajprep did not write."""
     out = tmp_path / "tok"
     train = ("tokenizer", "train", "--corpus", eth_corpus, "--fold", "eth", "--out", out, "--quiet", "--workers", "1")
     cli(*train, "--model", "char", "--model", "word")
     word = (out / "word" / "tokenizer.json").read_bytes()
+    (out / "notes.txt").write_text("mine")  # not trajprep's: never removed, --prune included
     proc = cli(*train, "--model", "bpe", "--model", "char")
     assert "note: kept 5 files of other selections" in proc.stderr
     assert [r["model"] for r in json.loads((out / REPORT_FILE).read_text())] == ["bpe", "char", "word"]
@@ -395,5 +397,5 @@ def test_other_model_types_are_kept_and_pruned_only_on_request(eth_corpus: Path,
     proc = cli(*train, "--model", "bpe", "--model", "char", "--prune")
     removed = sorted(line for line in proc.stdout.splitlines() if line.startswith("removed "))
     assert removed == [f"removed {out / 'word' / name}" for name in sorted(["special_tokens_map.json", "spiece.model", "tokenizer.json", "tokenizer_config.json", REPORT_FILE])]
-    assert not (out / "word").exists() and "note: kept" not in proc.stderr
+    assert not (out / "word").exists() and "note: kept" not in proc.stderr and (out / "notes.txt").read_text() == "mine"
     assert [r["model"] for r in json.loads((out / REPORT_FILE).read_text())] == ["bpe", "char"]

@@ -4,6 +4,7 @@ possible; pixel variants still need an image and a mapping."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import shutil
@@ -15,6 +16,7 @@ import pytest
 from trajprep.captioning.user import caption_text
 from trajprep.errors import TrajprepError
 from trajprep.ingest import ingest
+from trajprep.store import TrackStore
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "docs" / "examples"
 CAPTION = "an aerial view of a paved square with people walking."
@@ -81,6 +83,8 @@ def test_caption_text_chooses_scenes_and_refuses_bad_input(data_root: Path, tmp_
     assert not (store / "captions.parquet").exists()
     proc = cli("caption", "--store", store, "--scene", "wildtrack", check=False)
     assert proc.returncode == 2 and "--scene and --image-group choose the scenes of a --text caption" in proc.stderr
+    proc = cli("caption", "--store", store, "--text", "x", "--dataset", "wildtrack", "--model", "m", check=False)
+    assert proc.returncode == 2 and "--text records your own caption; --model choose how a model captions images" in proc.stderr
     cli("caption", "--store", store, "--text", "a square.", "--dataset", "wildtrack", "--scene", "wildtrack")
     assert pl.read_parquet(store / "captions.parquet")["caption"].to_list() == ["a square."]
 
@@ -132,3 +136,26 @@ def test_spec_caption_errors_name_the_key(tmp_path: Path, cli) -> None:
         proc = cli("ingest", "--spec", data / "walk.toml", "--data", data, "--out", tmp_path / key / "store", check=False)
         assert proc.returncode == 2 and f"walk.toml: {key}: {problem}" in proc.stderr, proc.stderr
         assert not (tmp_path / key / "store").exists()
+
+
+def test_text_caption_of_a_scene_with_an_image_follows_it_and_outlives_a_model_run(eth_ucy_store: Path, tmp_path: Path, cli) -> None:
+    """On a dataset with images (ETH/UCY), `--text --scene biwi_eth` records that image's sha256;
+    the default caption run (the paper's texts, no weights) captions the other scenes and keeps the
+    user's, which is then what the exporter's loader serves for that scene only."""
+    from trajprep.captioning import load_captions
+
+    store = tmp_path / "store"
+    shutil.copytree(eth_ucy_store, store)
+    cli("caption", "--store", store, "--text", "my own words.", "--dataset", "eth-ucy", "--scene", "biwi_eth")
+    proc = cli("caption", "--store", store, env={"TRAJPREP_CACHE": str(tmp_path / "cache")})
+    assert "3 keep a user caption" in proc.stdout  # biwi_eth's three subsets (all, and its train/val cuts)
+    table = pl.read_parquet(store / "captions.parquet")
+    user = table.filter(pl.col("source") == "user")
+    assert set(user.select("scene", "model").rows()) == {("biwi_eth", "--text")} and user.height == 3
+    image = TrackStore.open(store).data_root / user["image_path"][0]
+    assert set(user["image_sha256"]) == {hashlib.sha256(image.read_bytes()).hexdigest()}  # the image it was given for
+    captions = load_captions(store)
+    assert captions[("eth-ucy", "biwi_eth", "all")] == "my own words."
+    hotel = table.filter(pl.col("scene") == "biwi_hotel").row(0, named=True)
+    assert hotel["source"] == "paper" and captions[("eth-ucy", "biwi_hotel", "all")] == hotel["caption"] != "my own words."
+    assert set(table.filter(pl.col("scene") != "biwi_eth")["source"]) == {"paper"}

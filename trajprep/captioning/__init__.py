@@ -22,7 +22,9 @@ and the ``trajprep caption`` to run). Texts are returned exactly as stored (the 
 byte for byte). Every error is a :class:`~trajprep.errors.TrajprepError` (:mod:`.errors`).
 
 Writing captions: :func:`trajprep.captioning.stage.caption_store` (``trajprep caption``; imported from
-there, so that reading captions does not import PIL). See ``docs/captions.md``.
+there, so that reading captions does not import PIL). A caption in the user's words (``trajprep
+caption --text``, a spec's ``caption``) needs no image: :mod:`trajprep.captioning.user`, recorded
+with source ``user`` and served for its scene whatever else covers the dataset. See ``docs/captions.md``.
 
 >>> from trajprep.captioning import load_captions                    # doctest: +SKIP
 >>> load_captions("store")[("eth-ucy", "biwi_eth", "all")]           # doctest: +SKIP

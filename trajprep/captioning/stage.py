@@ -31,7 +31,7 @@ from captions.pipeline import CaptionRequest, SceneImage, caption_images, relati
 from captions.published import COMPUTABLE
 from trajprep.captioning.errors import ImageChangedError, caption_errors
 from trajprep.captioning.images import StoreImages
-from trajprep.captioning.table import STORE_CAPTIONS_SCHEMA, USER, read_store_captions, write_store_captions
+from trajprep.captioning.table import FROM_SPEC, STORE_CAPTIONS_SCHEMA, USER, read_store_captions, write_store_captions
 from trajprep.errors import StoreError
 from trajprep.integrity import DamagedFileError
 from trajprep.paths import cache_dir
@@ -145,10 +145,10 @@ def _caption_store(store: str | os.PathLike[str], datasets: Sequence[str] | None
 
     scenes = [scene for name in names for scene in track_store.scenes(name)]
     # a user caption (--text, the spec's) stays: it is what the user said the scene is; --recompute
-    # replaces it where there is an image to caption
+    # replaces a --text one where there is an image to caption (the spec's stays: the spec says it)
     kept_user = {
         key: row for key, row in _user_rows(track_store, names).items()
-        if not (request.recompute and track_store.scene(*key).image_path is not None)
+        if not (request.recompute and row["model"] != FROM_SPEC and track_store.scene(*key).image_path is not None)
     }
     scenes_user = [s for s in scenes if (s.dataset, s.scene, s.subset) in kept_user]
     scenes = [s for s in scenes if (s.dataset, s.scene, s.subset) not in kept_user]

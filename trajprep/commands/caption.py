@@ -62,6 +62,11 @@ def caption(
     """
     names = [n for item in datasets for n in item.split(",") if n]
     if text is not None:
+        given = [name for name, value in (("--source", source != COMPUTABLE), ("--model", model), ("--revision", revision), ("--prompt", prompt), ("--recompute", recompute)) if value]
+        if given:
+            from trajprep.captioning.errors import CaptionError
+
+            raise CaptionError(f"--text records your own caption; {', '.join(given)} choose how a model captions images: give one or the other")
         _caption_text(store, text, names, scenes, image_groups)
         return
     if scenes or image_groups:
