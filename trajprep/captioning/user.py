@@ -32,6 +32,7 @@ from trajprep.captioning.table import (
     CAPTIONS_FILE, FROM_SPEC, FROM_TEXT, STORE_CAPTIONS_SCHEMA, USER, merge_user_captions, read_store_captions, write_user_captions,
 )
 from trajprep.errors import StoreError
+from trajprep.integrity import DamagedFileError
 from trajprep.store import Scene, TrackStore
 
 if TYPE_CHECKING:
@@ -138,12 +139,17 @@ def enter_spec_captions(store_out: "OutputDir", datasets: Sequence[str]) -> int:
     replaces its scene's caption, and the spec captions an earlier ingest entered for the dataset
     go. Returns how many datasets' captions it wrote; a dataset that is not a spec's is left alone."""
     track_store = TrackStore.open(store_out.root)
-    table = read_store_captions(track_store.root, track_store.manifest)
     entered = 0
     for name in datasets:
         if "spec" not in track_store.manifest["datasets"].get(name, {}).get("options", {}):
             continue
         scenes = [s for s in track_store.scenes(name) if isinstance(s.metadata.get("caption"), dict)]
+        try:
+            table = read_store_captions(track_store.root)
+        except DamagedFileError:
+            if not scenes:
+                continue  # nothing to enter: a damaged table is `trajprep caption`'s to repair, not ingest's
+            raise
         had = table is not None and table.filter(
             (pl.col("dataset") == name) & (pl.col("source") == USER) & (pl.col("model") == FROM_SPEC)).height > 0
         if not scenes and not had:
@@ -151,7 +157,6 @@ def enter_spec_captions(store_out: "OutputDir", datasets: Sequence[str]) -> int:
         texts = [check_text(s.metadata["caption"]["text"], f"{s.metadata['caption']['key']} of {name}") for s in scenes]
         merge_user_captions(store_out, user_rows(track_store, scenes, texts, FROM_SPEC), spec_dataset=name)
         entered += 1
-        table = read_store_captions(track_store.root)
     return entered
 
 

@@ -245,7 +245,11 @@ def variant_problems(store: TrackStore, phases: Sequence[PhaseSpec], variants: S
             lacking["image"].add(key[0])
             no_image.add(key)
     if no_image:
-        for key in no_image - user_captioned(store, no_image):
+        try:
+            given = user_captioned(store, no_image)
+        except DamagedFileError:
+            given = no_image  # the caption loader names the damaged file and its fix (meter-nocontext needs none)
+        for key in no_image - given:
             lacking["caption"].add(key[0])
 
     def where(dataset: str) -> str:
