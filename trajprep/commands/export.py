@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from labels import PROFILES
-from trajprep.commands.common import names, store_option
+from trajprep.commands.common import names, prune_option, report_others, store_option
 from trajprep.corpus.chat import DEFAULT_FRAMING, FRAMINGS, read_system_prompt
 from trajprep.corpus.export import PLAIN_BYTES_PER_SECOND, ExportOptions, default_window, free_bytes, split_phases, variant_problems
 from trajprep.corpus.variants import VARIANTS, Variant
@@ -49,6 +49,7 @@ from trajprep.store import TrackStore
 @click.option("--engine", default="local", show_default=True, help="Where the files are built: local (this machine) or dask (one task per shard on a Dask cluster; see docs/export.md).")
 @click.option("--scheduler", default=None, help="Address of the Dask scheduler for --engine dask, e.g. tcp://10.0.0.5:8786 (default: DASK_SCHEDULER_ADDRESS).")
 @click.option("--storage-option", "storage_options", multiple=True, metavar="KEY=VALUE", help="fsspec option of a URL --out (s3://bucket/prefix), e.g. endpoint_url=http://host:9000 (repeat; also FSSPEC_S3_ENDPOINT_URL and the like).")
+@prune_option
 def export(
     store: str,
     out: str,
@@ -77,11 +78,13 @@ def export(
     engine: str,
     scheduler: str | None,
     storage_options: tuple[str, ...],
+    prune: bool,
 ) -> None:
     """Write the LMTraj question-answering corpus of a split: every variant of every fold and phase.
 
     Files are <fold>-<phase>-8-12-<meter|pixel>[-multimodal][-nocontext].json (chat forms:
     .messages.json, .prompt-completion.json), plus manifest.json and a dataset card README.md. Finished files (same inputs and options in the manifest) are skipped.
+    Files of other folds, phases or variants already in --out are kept; --prune removes them.
     With --engine dask the shards are built on the workers of a Dask cluster (the same bytes), and
     --out may be an fsspec URL such as s3://bucket/prefix.
     """
@@ -102,13 +105,13 @@ def export(
         raise ExportError(next(iter(problems.values())))
     if problems:
         chosen = tuple(v for v in chosen if v.name not in problems)
-        click.echo(f"note: left out {', '.join(problems)} (the data has no homography or scene image for them; see --variants)", err=True)
+        click.echo(f"note: left out {', '.join(problems)} (the data has no homography or scene image, or no caption, for them; see --variants)", err=True)
     window = default_window(split) if min_peds is None else replace(default_window(split), min_peds=min_peds)
     options = ExportOptions(
         variants=chosen, profile=profile, jobs=jobs, compress=compress, window=window, split=split,
         trainer_config=trainer_config, tokenizer_dir=tokenizer_dir, use_slow_tokenizer=use_slow_tokenizer,
         dry_run=dry_run, space_check=space_check, shards=shards, shard_bytes=None if shard_size is None else parse_size(shard_size),
-        format=file_format, whole_digest=whole_digest, content_digest=content_digest,
+        format=file_format, whole_digest=whole_digest, content_digest=content_digest, prune=prune,
         chat_framing=chat_framing, system_prompt=None if system_prompt is None else read_system_prompt(system_prompt),
     )
     bar = StageProgress("export", unit="rec", mode="off" if dry_run else progress_mode(progress, quiet))
@@ -137,6 +140,7 @@ def export(
         click.echo(f"{r.name}: {r.records:,} records, {r.bytes / 1e6:,.1f} MB ({state})")
     total = sum(r.bytes for r in written)
     click.echo(f"{len(written)} written, {len(results) - len(written)} skipped, {total / 1e9:.2f} GB in {time.perf_counter() - t0:.1f} s -> {out}")
+    report_others(out, exporter.others.kept, exporter.others.removed)
     if trainer_config and not url and options.chat is None:
         from trajprep.corpus.trainer_config import layout_problem
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from trajprep.commands.common import ClientProgress, api_key_from_env, names, store_option
+from trajprep.commands.common import ClientProgress, api_key_from_env, names, prune_option, report_others, store_option
 from trajprep.splits import SPLIT_HELP
 
 
@@ -28,11 +28,13 @@ def zero_shot() -> None:
 @click.option("--folds", multiple=True, help="Folds (repeat or comma-separate; default: all of the split).")
 @click.option("--model", default=None, help="Model named in the batch request bodies (default: gpt-3.5-turbo; `run` sends its own --model).")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Prompts directory to write.")
-def prompts(store: str, split: str, folds: tuple[str, ...], model: str | None, out: str) -> None:
+@prune_option
+def prompts(store: str, split: str, folds: tuple[str, ...], model: str | None, out: str, prune: bool) -> None:
     """Write every test pedestrian's first request (OpenAI Batch API JSON Lines) and its targets.
 
     Files: <fold>-requests.jsonl (custom_id <fold>/scene_XXXX/ped_NNN), <fold>-targets.jsonl and
-    manifest.json. Windows keep every complete pedestrian (at least 1 a window).
+    manifest.json. Windows keep every complete pedestrian (at least 1 a window). Prompts of other
+    folds already in --out are kept (in the manifest); --prune removes them.
     """
     from trajprep.corpus.export import split_phases
     from trajprep.store import TrackStore
@@ -40,12 +42,15 @@ def prompts(store: str, split: str, folds: tuple[str, ...], model: str | None, o
 
     track_store = TrackStore.open(store)
     specs = split_phases(track_store, split, names(folds) or None, ["test"])
-    manifest = write_prompts(track_store, split, [s.fold for s in specs], Path(out), model=model or DEFAULT_MODEL)
+    chosen = [s.fold for s in specs]
+    manifest, others = write_prompts(track_store, split, chosen, Path(out), model=model or DEFAULT_MODEL, prune=prune)
     total = 0
-    for fold, info in manifest["folds"].items():
+    for fold in chosen:
+        info = manifest["folds"][fold]
         total += info["pedestrians"]
         click.echo(f"{fold}: {info['windows']:,} windows, {info['pedestrians']:,} pedestrians ({info['units']}) -> {', '.join(info['requests'])}, {info['targets']}")
-    click.echo(f"{total:,} conversations in {len(manifest['folds'])} fold(s) -> {out}")
+    click.echo(f"{total:,} conversations in {len(chosen)} fold(s) -> {out}")
+    report_others(out, others.kept, others.removed)
 
 
 def _bar(mode: str) -> ClientProgress:
@@ -69,15 +74,18 @@ def _bar(mode: str) -> ClientProgress:
 @click.option("--keep-rejected", type=click.IntRange(min=0), default=5, show_default=True, help="Rejected replies kept per pedestrian in OUT/rejected.jsonl (0: none).")
 @click.option("--progress/--no-progress", default=None, help="Progress (default on): a bar on a terminal, else a line per 10 % or 30 s; the notices and the summary print either way.")
 @click.option("--quiet", is_flag=True, help="No progress output (errors and the summary remain).")
+@click.option("--prune", is_flag=True, help="After this run, remove from the dump the pedestrians of other selections "
+              "(other folds, or beyond --limit), each fold's count printed. Default: keep them.")
 def run(
     endpoint: str, model: str, out: str, prompts_dir: str | None, folds: tuple[str, ...], api_key_env: str, concurrency: int,
     max_requests: int | None, limit: int | None, timeout_s: float, wait_scale: float, max_consecutive_failures: int,
-    max_tokens: int | None, keep_rejected: int, progress: bool | None, quiet: bool = False,
+    max_tokens: int | None, keep_rejected: int, progress: bool | None, quiet: bool = False, prune: bool = False,
 ) -> None:
     """Run the four-turn protocol for every pedestrian of the prompts not yet in the dump.
 
     Each finished conversation is appended to OUT/dump.jsonl at once (fsynced): a killed run, run
-    again with the same arguments, redoes nothing finished.
+    again with the same arguments, redoes nothing finished. Pedestrians of other folds already in the
+    dump are kept; --prune removes them.
     """
     from trajprep.zero.client import ClientOptions, prompt_targets, run_targets
     from trajprep.zero.dump import new_run
@@ -109,6 +117,7 @@ def run(
     try:
         stats = run_targets(
             targets, Path(out), options, run_record=record, on_start=started, on_update=bar.update, on_event=bar.say, notes=notes,
+            prune=prune,
         )
     finally:
         bar.close()
@@ -133,6 +142,12 @@ def run(
     if stats.stopped == "max_requests":
         left = stats.todo - stats.done
         click.echo(f"stopped at --max-requests {max_requests}: {left:,} pedestrians left; run again to continue", err=True)
+    dump = Path(out) / "dump.jsonl"
+    for fold, count in stats.others_removed.items():  # the dump is one file: what left it, fold by fold
+        click.echo(f"removed {count:,} pedestrians of fold {fold} from {dump}")
+    if stats.others_kept:
+        kept = sum(stats.others_kept.values())
+        click.echo(f"note: kept {kept:,} pedestrians of other selections in {dump} (fold {', '.join(stats.others_kept)}; --prune removes them)", err=True)
 
 
 @zero_shot.command("export-dump")

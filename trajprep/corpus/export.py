@@ -19,7 +19,7 @@ import json
 import shutil
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Protocol
 from dataclasses import asdict, dataclass, field
@@ -37,7 +37,7 @@ from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.shards import shard_name, shard_segments
 from trajprep.corpus.writer import FORMATS, Chunk, ExportError, FileSink, PoolRunner, Runner, compressed_layout, make_runner, output_name, plan_chunks
 from trajprep.errors import SplitError, processing
-from trajprep.outputs import OutputDir
+from trajprep.outputs import Others, OutputDir
 from trajprep.integrity import DamagedFileError, json_object
 from trajprep.paths import sha256_file
 from trajprep.splits import SplitPart, get_split
@@ -136,6 +136,9 @@ class ExportOptions:
         return ChatForm(self.format, self.chat_framing, self.system_prompt) if self.format in CHAT_FORMATS else None
 
     space_check: bool = True       # refuse before writing when the filesystem lacks the room
+    # The files other selections (folds, phases, variants, compressions) wrote into the directory
+    # are kept; prune removes them once this run's files are in place (docs/reliability.md).
+    prune: bool = False
 
 
 def chat_entry(options: ExportOptions) -> dict[str, object]:
@@ -246,32 +249,61 @@ def split_phases(store: TrackStore, split: str, folds: Sequence[str] | None = No
 def variant_problems(store: TrackStore, phases: Sequence[PhaseSpec], variants: Sequence[Variant]) -> dict[str, str]:
     """Why each variant the phases' scenes cannot give can't be exported (variant name -> one line).
 
-    Pixel variants need a homography and a scene image (its size); every other variant but
-    ``meter-nocontext`` needs a caption, so a scene image (the caption is made from it). A spec dataset's line names its spec file and the key.
+    Pixel variants need a homography and a scene image (its size): a caption alone makes no pixels.
+    Every other variant but ``meter-nocontext`` needs a caption: a scene image to caption, or a
+    caption in the user's words (``trajprep caption --text``, the spec's ``caption``), which needs
+    no image. A spec dataset's line names its spec file and the key.
     """
+    from trajprep.captioning.table import user_captioned
+
     problems: dict[str, str] = {}
     scenes = {(p.dataset, p.scene, p.subset) for ph in phases for p in ph.parts}
-    lacking: dict[str, set[str]] = {"homography": set(), "image": set()}
+    lacking: dict[str, set[str]] = {"homography": set(), "image": set(), "caption": set()}
+    no_image = set()
     for key in sorted(scenes):
         scene = store.scene(*key)
         if scene.homography is None:
             lacking["homography"].add(key[0])
         if scene.image_path is None or scene.image_width is None:
             lacking["image"].add(key[0])
+            no_image.add(key)
+    if no_image:
+        try:
+            given = user_captioned(store, no_image)
+        except DamagedFileError:
+            given = no_image  # the caption loader names the damaged file and its fix (meter-nocontext needs none)
+        for key in no_image - given:
+            lacking["caption"].add(key[0])
 
     def where(dataset: str) -> str:
         spec = store.manifest["datasets"].get(dataset, {}).get("options", {}).get("spec")
         return f"the spec {spec['path']} of {dataset}" if spec else f"dataset {dataset}"
 
+    said = {
+        "homography": "no homography or scale (key homography / scale)",
+        "image": "no scene image (key image)",
+        "caption": "no scene image to caption and no caption given",
+    }
     for v in variants:
         # the paper puts the caption in every prompt but a -nocontext forecast's (Variant's docstring)
-        needs = {"homography", "image"} if v.units == "pixel" else {"image"} if v.context or v.multimodal else set()
-        missing = [n for n in ("homography", "image") if n in needs and lacking[n]]
-        if missing:
-            datasets = sorted(set().union(*(lacking[n] for n in missing)))
-            keys = " and ".join({"homography": "no homography or scale (key homography / scale)", "image": "no scene image (key image)"}[n] for n in missing)
-            why = "pixel coordinates" if v.units == "pixel" else "a caption of the scene image"
-            problems[v.name] = f"variant {v.name} needs {why}: {'; '.join(where(d) for d in datasets)} gives {keys}; meter-nocontext needs neither"
+        needs = ("homography", "image") if v.units == "pixel" else ("caption",) if v.context or v.multimodal else ()
+        missing = [n for n in needs if lacking[n]]
+        if not missing:
+            continue
+        datasets = sorted(set().union(*(lacking[n] for n in missing)))
+        spec_only = all(store.manifest["datasets"].get(d, {}).get("options", {}).get("spec") for d in datasets)
+        # a spec's user is told its keys
+        told = {**said, "caption": "no scene image to caption (key image) and no caption (key caption / [captions])"} if spec_only else said
+        gives = "; ".join(where(d) for d in datasets) + " gives " + " and ".join(told[n] for n in missing)
+        if v.units == "pixel":
+            problems[v.name] = (
+                f"variant {v.name} needs pixel coordinates: {gives}; a pixel variant needs a scene image and a mapping "
+                "(a caption alone does not make pixels); the meter variants do not"
+            )
+        else:
+            fix = f"give one: `trajprep caption --store {store.root} --text '...' --dataset {','.join(datasets)}`"
+            fix += " or in the spec" if spec_only else ""
+            problems[v.name] = f"variant {v.name} needs a caption of the scene: {gives}; {fix}; meter-nocontext needs neither"
     return problems
 
 
@@ -337,6 +369,8 @@ class Exporter:
         self._rebuild: set[str] = set()         # finished files whose bytes did not match
         self._checks: list[tuple[PhaseSpec, str, Future]] = []
         self.notes: list[str] = []              # what the CLI should tell (rebuilt files)
+        self.others = Others()                  # files of other selections: kept, or removed (prune)
+        self._run_configs: set[str] = set()     # the trainer configs this run wrote
 
     # ------------------------------------------------------------------ keys
 
@@ -427,10 +461,25 @@ class Exporter:
                 results = self._export_phases(phases, progress)
                 if self.options.trainer_config and self.options.chat is None:  # (the paper's trainer reads the paper's records)
                     self._write_trainer_configs()
+                self._settle_others(results.values())
                 self._write_manifest()
             finally:
                 self._out = None
         return list(results.values())
+
+    def _settle_others(self, results: Iterable[FileResult]) -> None:
+        """Keep the files of other selections, or remove them with ``prune`` (and their manifest
+        entries and trainer configs). This run's selection: its files or shards, written or skipped,
+        its trainer configs, the manifest and the card."""
+        files = self.manifest["files"]
+        names = {r.name for r in results}
+        mine = {s["name"] for n in names for s in files[n].get("shards", [])} | names
+        configs = self._run_configs
+        self.others = self._out.settle(mine | configs | {MANIFEST, CARD}, self.options.prune)
+        if self.options.prune:
+            self.manifest["files"] = {n: e for n, e in files.items() if n in names}
+            if "trainer_configs" in self.manifest:
+                self.manifest["trainer_configs"] = {n: c for n, c in self.manifest["trainer_configs"].items() if n in configs}
 
     def _export_phases(self, phases: Sequence[PhaseSpec], progress: Progress) -> dict[tuple[str, str], FileResult]:
         """Every phase (finished files skipped, their sha256 checked meanwhile), then again the phases
@@ -465,7 +514,10 @@ class Exporter:
             name = tc.CONFIG_NAME.format(metric=metric)
             self._out.write_text(name, tc.config_text(tc.trainer_config(self.out, metric, tokenizer_dir, slow)))
             configs[name] = {"metric": metric, "tokenizer_name": str(tokenizer_dir.absolute()), "use_slow_tokenizer": slow, "transformers": version}
-        self.manifest["trainer_configs"] = configs
+        # an earlier run's config of another metric stays with its files (until pruned)
+        kept = {n: c for n, c in self.manifest.get("trainer_configs", {}).items() if n not in configs and self._out.owns(n)}
+        self.manifest["trainer_configs"] = {**kept, **configs}
+        self._run_configs = set(configs)
 
     def _plan_phase(self, spec: PhaseSpec) -> PhasePlan:
         """The phase's captions, file names and keys; which files are finished (their results, and
