@@ -71,7 +71,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, default=8, help="records per device and step (default: 8)")
     p.add_argument("--grad-accum", type=int, default=1, help="gradient accumulation steps (default: 1)")
     p.add_argument("--lr", type=float, default=None, help="learning rate (default: 2e-5, with --lora 2e-4)")
-    p.add_argument("--max-length", type=int, default=1024, help="tokens per record at most (default: 1024; longer ones are cut)")
+    # no cut by default: TRL cuts a longer record's end, which is its answer (and then drops it unseen)
+    p.add_argument("--max-length", type=int, default=None, help="cut records to N tokens (default: none; a cut record loses its answer)")
     p.add_argument("--logging-steps", type=int, default=10, help="log the loss every N steps (default: 10)")
     p.add_argument("--save-steps", type=int, default=0, help="write a checkpoint every N steps (default: 0, none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the trainer and of --augment sample (default: 0)")
@@ -83,7 +84,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--store streams the records: give --max-steps (a stream has no length to count epochs by)")
     if args.corpus is not None and (args.augment != "all" or args.system_prompt is not None or args.chat_framing != "plain" or args.shuffle):
         p.error("--augment, --system-prompt, --chat-framing and --shuffle are for --store; a --corpus file has them fixed by its export")
-    for name in ("batch_size", "grad_accum", "logging_steps", "shards", "lora_r", "limit"):
+    for name in ("batch_size", "grad_accum", "logging_steps", "shards", "lora_r", "limit", "max_length"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
     return args
@@ -174,7 +175,9 @@ def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0)
     if not getattr(tokenizer, "chat_template", None):
         raise TrainSetupError(f"{args.model}: the tokenizer has no chat template (use an instruct/chat model, or set one)")
     bf16 = torch.cuda.is_available() and torch.cuda.is_bf16_supported()
-    model = AutoModelForCausalLM.from_pretrained(args.model, dtype=torch.bfloat16 if bf16 else torch.float32)
+    # every weight trained: float32 weights under bf16 autocast (Adam's updates are lost in bf16
+    # weights); LoRA: the frozen base in bf16 halves its memory, the adapter still trains in float32
+    model = AutoModelForCausalLM.from_pretrained(args.model, dtype=torch.bfloat16 if bf16 and args.lora else torch.float32)
     config = SFTConfig(
         output_dir=str(args.out),
         max_steps=args.max_steps,
@@ -192,6 +195,7 @@ def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0)
         seed=args.seed,
         data_seed=args.seed,
         bf16=bf16,
+        dataloader_pin_memory=torch.cuda.is_available(),
         report_to="none",
     )
     peft_config = None
