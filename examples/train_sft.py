@@ -17,7 +17,7 @@ weight; OUT then holds the merged model (what a server loads) and OUT/adapter th
 
 OUT gets the model and tokenizer (``save_pretrained``: ``vllm serve OUT`` / ``transformers serve``
 read it) and ``train_summary.json``: steps, the logged losses, and how many tokens carried the
-loss (counted in every collated batch). Example::
+loss (counted in every batch trained on). Example::
 
     python examples/train_sft.py --corpus corpus --fold eth --variant meter --format messages \\
         --model HuggingFaceTB/SmolLM2-135M-Instruct --out sft-eth --max-steps 300
@@ -137,7 +137,8 @@ def stream_dataset(args: argparse.Namespace) -> Any:
 
 @dataclass
 class LossTokenCount:
-    """Tokens of every collated batch: those that carry the loss (label != -100) and all real ones."""
+    """Tokens of every batch the model trained on: those that carry the loss (label != -100) and all
+    real (unpadded) ones."""
 
     loss_tokens: int = 0
     tokens: int = 0
@@ -145,28 +146,31 @@ class LossTokenCount:
     trainable_parameters: int = 0  # with --lora: the adapter's only
     parameters: int = 0
     batches: list[dict[str, Any]] = field(default_factory=list)
-    keep: int = 0  # batches kept for inspection (tests decode their loss tokens)
+    keep: int = 0  # batches kept (on the CPU) for inspection: tests decode their loss tokens
 
-
-class CountingCollator:
-    """Wraps the trainer's collator and counts what each batch trains on (nothing else changes)."""
-
-    def __init__(self, collator: Any, count: LossTokenCount) -> None:
-        self.collator, self.count = collator, count
-
-    def __call__(self, examples: list[dict[str, Any]]) -> dict[str, Any]:
-        batch = self.collator(examples)
+    def add(self, batch: dict[str, Any]) -> None:
         labels, mask = batch["labels"], batch.get("attention_mask")
-        self.count.loss_tokens += int((labels != -100).sum())
-        self.count.tokens += int(mask.sum()) if mask is not None else int(labels.numel())
-        self.count.records += len(examples)
-        if len(self.count.batches) < self.count.keep:
-            self.count.batches.append({k: v.clone() for k, v in batch.items() if hasattr(v, "clone")})
-        return batch
+        self.loss_tokens += int((labels != -100).sum())
+        self.tokens += int(mask.sum()) if mask is not None else int(labels.numel())
+        self.records += int(labels.shape[0])
+        if len(self.batches) < self.keep:
+            self.batches.append({k: v.detach().cpu().clone() for k, v in batch.items() if hasattr(v, "detach")})
+
+
+def count_trained_batches(trainer: Any, count: LossTokenCount) -> None:
+    """Count each batch where the loss is computed on it: the collator also builds the batch the data
+    loader fetches ahead, which a run ending at --max-steps never trains on."""
+    compute_loss = trainer.compute_loss
+
+    def counted(model: Any, inputs: dict[str, Any], *args: Any, **kwargs: Any) -> Any:
+        count.add(inputs)
+        return compute_loss(model, inputs, *args, **kwargs)
+
+    trainer.compute_loss = counted
 
 
 def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0) -> tuple[Any, LossTokenCount]:
-    """The ``SFTTrainer`` for the parsed arguments and dataset, and the token count its collator keeps."""
+    """The ``SFTTrainer`` for the parsed arguments and dataset, and the count of what it trains on."""
     import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer
     from trl import SFTConfig, SFTTrainer
@@ -207,7 +211,7 @@ def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0)
     count = LossTokenCount(keep=keep_batches)
     count.parameters = sum(p.numel() for p in trainer.model.parameters())
     count.trainable_parameters = sum(p.numel() for p in trainer.model.parameters() if p.requires_grad)
-    trainer.data_collator = CountingCollator(trainer.data_collator, count)
+    count_trained_batches(trainer, count)
     return trainer, count
 
 

@@ -2,10 +2,11 @@
 
 The model is a 2-layer Llama built here over a tokenizer trained by trajprep on the same eth corpus
 (tests/tiny_chat_model.py: trajprep's BPE with chat turns, SmolLM2's chat template as TRL ships it),
-no hub access. Training runs in this process, so the collated batches (the trainer's own collator,
-wrapped by the script to count tokens) can be read back: the tokens that carry the loss (labels !=
--100) are decoded and compared, as text, with the records' assistant answers followed by the
-template's end of turn ``<|im_end|>\\n`` — nothing of the prompt, nothing missing.
+no hub access. Training runs in this process, so the collated batches the model trained on (as the
+trainer's ``compute_loss`` received them; the script counts tokens there) can be read back: the
+tokens that carry the loss (labels != -100) are decoded and compared, as text, with the records'
+assistant answers followed by the template's end of turn ``<|im_end|>\\n`` — nothing of the
+prompt, nothing missing.
 """
 
 from __future__ import annotations
