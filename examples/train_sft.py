@@ -17,7 +17,7 @@ weight; OUT then holds the merged model (what a server loads) and OUT/adapter th
 
 OUT gets the model and tokenizer (``save_pretrained``: ``vllm serve OUT`` / ``transformers serve``
 read it) and ``train_summary.json``: steps, the logged losses, and how many tokens carried the
-loss (counted in every collated batch). Example::
+loss (counted in every batch trained on). Example::
 
     python examples/train_sft.py --corpus corpus --fold eth --variant meter --format messages \\
         --model HuggingFaceTB/SmolLM2-135M-Instruct --out sft-eth --max-steps 300
@@ -71,7 +71,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--batch-size", type=int, default=8, help="records per device and step (default: 8)")
     p.add_argument("--grad-accum", type=int, default=1, help="gradient accumulation steps (default: 1)")
     p.add_argument("--lr", type=float, default=None, help="learning rate (default: 2e-5, with --lora 2e-4)")
-    p.add_argument("--max-length", type=int, default=1024, help="tokens per record at most (default: 1024; longer ones are cut)")
+    # no cut by default: TRL cuts a longer record's end, which is its answer (and then drops it unseen)
+    p.add_argument("--max-length", type=int, default=None, help="cut records to N tokens (default: none; a cut record loses its answer)")
     p.add_argument("--logging-steps", type=int, default=10, help="log the loss every N steps (default: 10)")
     p.add_argument("--save-steps", type=int, default=0, help="write a checkpoint every N steps (default: 0, none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the trainer and of --augment sample (default: 0)")
@@ -83,7 +84,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--store streams the records: give --max-steps (a stream has no length to count epochs by)")
     if args.corpus is not None and (args.augment != "all" or args.system_prompt is not None or args.chat_framing != "plain" or args.shuffle):
         p.error("--augment, --system-prompt, --chat-framing and --shuffle are for --store; a --corpus file has them fixed by its export")
-    for name in ("batch_size", "grad_accum", "logging_steps", "shards", "lora_r", "limit"):
+    for name in ("batch_size", "grad_accum", "logging_steps", "shards", "lora_r", "limit", "max_length"):
         if getattr(args, name) is not None and getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be at least 1")
     return args
@@ -136,7 +137,8 @@ def stream_dataset(args: argparse.Namespace) -> Any:
 
 @dataclass
 class LossTokenCount:
-    """Tokens of every collated batch: those that carry the loss (label != -100) and all real ones."""
+    """Tokens of every batch the model trained on: those that carry the loss (label != -100) and all
+    real (unpadded) ones."""
 
     loss_tokens: int = 0
     tokens: int = 0
@@ -144,28 +146,31 @@ class LossTokenCount:
     trainable_parameters: int = 0  # with --lora: the adapter's only
     parameters: int = 0
     batches: list[dict[str, Any]] = field(default_factory=list)
-    keep: int = 0  # batches kept for inspection (tests decode their loss tokens)
+    keep: int = 0  # batches kept (on the CPU) for inspection: tests decode their loss tokens
 
-
-class CountingCollator:
-    """Wraps the trainer's collator and counts what each batch trains on (nothing else changes)."""
-
-    def __init__(self, collator: Any, count: LossTokenCount) -> None:
-        self.collator, self.count = collator, count
-
-    def __call__(self, examples: list[dict[str, Any]]) -> dict[str, Any]:
-        batch = self.collator(examples)
+    def add(self, batch: dict[str, Any]) -> None:
         labels, mask = batch["labels"], batch.get("attention_mask")
-        self.count.loss_tokens += int((labels != -100).sum())
-        self.count.tokens += int(mask.sum()) if mask is not None else int(labels.numel())
-        self.count.records += len(examples)
-        if len(self.count.batches) < self.count.keep:
-            self.count.batches.append({k: v.clone() for k, v in batch.items() if hasattr(v, "clone")})
-        return batch
+        self.loss_tokens += int((labels != -100).sum())
+        self.tokens += int(mask.sum()) if mask is not None else int(labels.numel())
+        self.records += int(labels.shape[0])
+        if len(self.batches) < self.keep:
+            self.batches.append({k: v.detach().cpu().clone() for k, v in batch.items() if hasattr(v, "detach")})
+
+
+def count_trained_batches(trainer: Any, count: LossTokenCount) -> None:
+    """Count each batch where the loss is computed on it: the collator also builds the batch the data
+    loader fetches ahead, which a run ending at --max-steps never trains on."""
+    compute_loss = trainer.compute_loss
+
+    def counted(model: Any, inputs: dict[str, Any], *args: Any, **kwargs: Any) -> Any:
+        count.add(inputs)
+        return compute_loss(model, inputs, *args, **kwargs)
+
+    trainer.compute_loss = counted
 
 
 def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0) -> tuple[Any, LossTokenCount]:
-    """The ``SFTTrainer`` for the parsed arguments and dataset, and the token count its collator keeps."""
+    """The ``SFTTrainer`` for the parsed arguments and dataset, and the count of what it trains on."""
     import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer
     from trl import SFTConfig, SFTTrainer
@@ -174,7 +179,9 @@ def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0)
     if not getattr(tokenizer, "chat_template", None):
         raise TrainSetupError(f"{args.model}: the tokenizer has no chat template (use an instruct/chat model, or set one)")
     bf16 = torch.cuda.is_available() and torch.cuda.is_bf16_supported()
-    model = AutoModelForCausalLM.from_pretrained(args.model, dtype=torch.bfloat16 if bf16 else torch.float32)
+    # every weight trained: float32 weights under bf16 autocast (Adam's updates are lost in bf16
+    # weights); LoRA: the frozen base in bf16 halves its memory, the adapter still trains in float32
+    model = AutoModelForCausalLM.from_pretrained(args.model, dtype=torch.bfloat16 if bf16 and args.lora else torch.float32)
     config = SFTConfig(
         output_dir=str(args.out),
         max_steps=args.max_steps,
@@ -192,6 +199,7 @@ def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0)
         seed=args.seed,
         data_seed=args.seed,
         bf16=bf16,
+        dataloader_pin_memory=torch.cuda.is_available(),
         report_to="none",
     )
     peft_config = None
@@ -203,7 +211,7 @@ def build_trainer(args: argparse.Namespace, dataset: Any, keep_batches: int = 0)
     count = LossTokenCount(keep=keep_batches)
     count.parameters = sum(p.numel() for p in trainer.model.parameters())
     count.trainable_parameters = sum(p.numel() for p in trainer.model.parameters() if p.requires_grad)
-    trainer.data_collator = CountingCollator(trainer.data_collator, count)
+    count_trained_batches(trainer, count)
     return trainer, count
 
 
