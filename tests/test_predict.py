@@ -90,6 +90,22 @@ def test_chat_requests_are_the_trained_turns_and_eval_scores_the_folder(corpora,
     assert "forecast    records 181, predicted 5, samples 100, parse failures 0, missing 176" in single.stdout
 
 
+def test_other_selections_are_kept_and_prune_removes_them(corpora, tmp_path: Path, cli) -> None:
+    """The one output-folder rule (docs/reliability.md) for predict: a second selection in the same
+    --out keeps the first's file (a note counts it); --prune removes it, printed, with its entry in
+    predict.json; a file trajprep did not write stays."""
+    out = tmp_path / "pred"
+    with FakeChatServer(honouring, models=("m",)) as server:
+        predict(cli, corpora["messages"], server, out, "--limit", "2")
+        (out / "mine.txt").write_text("a user's file\n")
+        kept = predict(cli, corpora["messages"], server, out, "--limit", "2", fold="hotel")
+        assert "note: kept 1 file of other selections" in kept.stderr and (out / "eth-test-meter.jsonl").is_file()
+        pruned = predict(cli, corpora["messages"], server, out, "--limit", "2", "--samples", "3", "--prune", variant="meter-multimodal")
+    assert f"removed {out / 'eth-test-meter.jsonl'}" in pruned.stdout and f"removed {out / 'hotel-test-meter.jsonl'}" in pruned.stdout
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["eth-test-meter-multimodal.jsonl", "mine.txt", "predict.json"]
+    assert sorted(json.loads((out / "predict.json").read_text())["selections"]) == ["eth-test-meter-multimodal"]
+
+
 def test_json_corpus_builds_the_chat_form_export_would_write(corpora, tmp_path: Path, cli) -> None:
     """The paper's JSON corpus with --system-prompt: the requests equal the messages corpus's turns
     (the chat form of trajprep.corpus.chat); a server ignoring n is asked one answer per request."""

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from trajprep.commands.common import ClientProgress, api_key_from_env
+from trajprep.commands.common import ClientProgress, api_key_from_env, prune_option, report_others
 
 
 @click.command("predict")
@@ -37,16 +37,18 @@ from trajprep.commands.common import ClientProgress, api_key_from_env
 @click.option("--max-consecutive-failures", type=click.IntRange(min=1), default=10, show_default=True, help="Stop the run after this many failed calls in a row.")
 @click.option("--progress/--no-progress", default=None, help="Progress (default on): a bar on a terminal, else a line per 10 % or 30 s.")
 @click.option("--quiet", is_flag=True, help="No progress output (errors and the summary remain).")
+@prune_option
 def predict(
     corpus: str, fold: str, phase: str, variant: str, endpoint: str, model: str, out: str, samples: int, request_format: str,
     system_prompt: str | None, chat_framing: str | None, limit: int | None, concurrency: int, temperature: float, top_p: float | None,
     max_tokens: int | None, api_key_env: str, max_requests: int | None, timeout_s: float, wait_scale: float,
-    max_consecutive_failures: int, progress: bool | None, quiet: bool,
+    max_consecutive_failures: int, progress: bool | None, quiet: bool, prune: bool = False,
 ) -> None:
     """Ask the server for --samples answers to every record of one corpus selection; resumable.
 
     Each record's answers are appended to OUT/<fold>-<phase>-<variant>.jsonl at once (fsynced): a
     killed run, run again with the same arguments, asks only the records not in the file.
+    Predictions of other selections already in --out are kept; --prune removes them.
     """
     from trajprep.corpus.chat import read_system_prompt
     from trajprep.predict.inputs import Selection, find_corpus_file, read_items, request_form
@@ -87,6 +89,7 @@ def predict(
         stats = run_selection(
             items, counts, known, Path(out), selection, source, options, client, form_info=form_info,
             protected={"the corpus": Path(corpus)}, on_start=started, on_update=bar.update, on_event=bar.say, notes=notes,
+            prune=prune,
         )
     finally:
         bar.close()
@@ -109,3 +112,4 @@ def predict(
         click.echo(f"{stats.reasons['length']:,} answers cut off at the token limit ({limit_text}) and unreadable: raise it if answers need more")
     if stats.stopped == "max_requests":
         click.echo(f"stopped at --max-requests {max_requests}: {stats.todo - stats.done:,} records left; run again to continue", err=True)
+    report_others(out, stats.others.kept, stats.others.removed)

@@ -37,7 +37,7 @@ import httpx
 from trajprep import __version__
 from trajprep.errors import InputFormatError
 from trajprep.eval.answers import AnswerError, parse_answer
-from trajprep.outputs import OutputDir
+from trajprep.outputs import Others, OutputDir
 from trajprep.predict.inputs import CorpusFile, Item, PredictError, Selection
 from trajprep.zero.client import ApiFailure, ChatClient, Choice, ClientOptions, Event, RunStats, Sleep, run_pool
 from trajprep.zero.dump import DumpWriter, TornTail, check_line_digest, cut_torn_tail, iter_json_lines, line_with_digest
@@ -160,6 +160,7 @@ class PredictStats(RunStats):
 
     answers: int = 0
     n_honoured: bool | None = None           # whether the server answered n choices (None: not asked yet)
+    others: Others = Others()                # other selections' files in the folder: kept, or removed by --prune
 
 
 @dataclass
@@ -248,11 +249,14 @@ def run_selection(
     on_update: Callable[[RunStats, bool], None] | None = None,
     on_event: Event | None = None,
     notes: list[str] | None = None,
+    prune: bool = False,
 ) -> PredictStats:
     """Answer every item not yet in ``out``'s predictions file of ``selection``, resumably.
 
     ``counts``: the corpus file's records per type; ``known``: every record's ``(type, id)`` (a
-    resumed file may hold records a smaller ``--limit`` now leaves out: they are kept)."""
+    resumed file may hold records a smaller ``--limit`` now leaves out: they are kept). Files of
+    other selections in ``out`` are kept; ``prune`` removes them (and their entries in
+    ``predict.json``) once this run ended without an error (docs/reliability.md, the one rule)."""
     with OutputDir(out, KIND, protected=protected, command="trajprep predict") as folder:
         run = read_run(folder)
         name = predictions_name(selection)
@@ -285,20 +289,31 @@ def run_selection(
         stats = PredictStats(todo=len(todo), already_done=len(done))
         if on_start:
             on_start(stats)
-        if not todo:
-            return stats
-        state = _State()
-
-        with DumpWriter(path) as writer:
-            async def handle(item: Item, chat_client: ChatClient) -> None:
-                answered = await answer_item(item, chat_client, options, stats, state, frames)
-                writer.append(answered)  # durable before the record counts
-                stats.done += 1
-                if on_update:
-                    on_update(stats, True)
-
-            asyncio.run(run_pool(
-                todo, handle, client, stats, sleep=sleep or asyncio.sleep, rng=rng, transport=transport,  # type: ignore[arg-type]
-                on_update=on_update, on_event=on_event,
-            ))
+        if todo:
+            _answer(todo, path, client, options, stats, frames, sleep, rng, transport, on_update, on_event)
+        stats.others = folder.settle({name, RUN}, prune)
+        if stats.others.removed:
+            run["selections"] = {selection.name: record}
+            folder.write_text(RUN, json.dumps(run, indent=2) + "\n")
     return stats
+
+
+def _answer(
+    todo: list[Item], path: Path, client: ClientOptions, options: PredictOptions, stats: PredictStats, frames: int,
+    sleep: Sleep | None, rng: random.Random | None, transport: httpx.AsyncBaseTransport | None,
+    on_update: Callable[[RunStats, bool], None] | None, on_event: Event | None,
+) -> None:
+    """Ask the server for every item of ``todo``, each answered record appended to ``path`` durably."""
+    state = _State()
+    with DumpWriter(path) as writer:
+        async def handle(item: Item, chat_client: ChatClient) -> None:
+            answered = await answer_item(item, chat_client, options, stats, state, frames)
+            writer.append(answered)  # durable before the record counts
+            stats.done += 1
+            if on_update:
+                on_update(stats, True)
+
+        asyncio.run(run_pool(
+            todo, handle, client, stats, sleep=sleep or asyncio.sleep, rng=rng, transport=transport,  # type: ignore[arg-type]
+            on_update=on_update, on_event=on_event,
+        ))
