@@ -50,6 +50,7 @@ from trajprep.readers.base import (
 from trajprep.readers.resample import resample_tracks
 from trajprep.readers.spec import STEP_S, UNITS_TO_METRES, DatasetSpec, FilesSpec, SceneSettings, SpecError, SplitDef, check_matrix, parse_spec
 from trajprep.readers.text import (
+    MAX_FRAME,
     _NOT_NUMERIC_TEXT,
     _fast_path_ok,
     check_frame_range,
@@ -151,10 +152,21 @@ def _split(path: Path, text: str, delimiter: str | None, fast: bool) -> tuple[np
 
 
 def read_delimited(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
-    """A delimited text file's rows (``format`` and ``columns`` of ``spec``)."""
+    """A delimited text file's rows (``format`` and ``columns`` of ``spec``).
+
+    A comma, tab or semicolon file of plain numbers (no class, scene or missing marker) is parsed by
+    Arrow's CSV reader and checked column by column (:func:`_arrow_rows`); anything that check does
+    not accept, and every other file, goes through the token path below, which names the file, line
+    and value of an error.
+    """
     fmt, cols = spec.format, spec.columns
-    text, head = _blank_lines(read_text(path), fmt.comment, fmt.header)
+    raw = read_text(path)
     delimiter = {"whitespace": None, "comma": ",", "tab": "\t", "semicolon": ";"}[fmt.delimiter]
+    if delimiter is not None and not fmt.missing and "class" not in cols.named() and "scene" not in cols.named():
+        rows = _arrow_rows(spec, raw, delimiter, max_abs)
+        if rows is not None:
+            return rows
+    text, head = _blank_lines(raw, fmt.comment, fmt.header)
     if fmt.header:
         if head is None:
             raise InputFormatError(path, None, "", "no header row (format.header = true)")
@@ -180,6 +192,122 @@ def read_delimited(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
     if fast and not fmt.missing and "class" not in index and "scene" not in index:
         return _numeric_rows(spec, path, cells, index, lines, max_abs)
     return _rows_from_tokens(spec, path, {role: cells[:, col] for role, col in index.items()}, lines, max_abs)
+
+
+_PREFIX_LINES = 1000  # comment, blank and header lines looked at one by one before the data
+
+
+def _data_start(text: str, comment: str | None, header: bool) -> tuple[int, int, str | None] | None:
+    """(offset, 1-based line) of the first data line and the header line (stripped), as
+    :func:`_blank_lines` sees them; None when the data does not start within ``_PREFIX_LINES`` lines."""
+    pos, line, head = 0, 1, None
+    for _ in range(_PREFIX_LINES):
+        if pos >= len(text):
+            return None
+        end = text.find("\n", pos)
+        end = len(text) if end == -1 else end
+        stripped = text[pos:end].strip()
+        if comment is not None and stripped.startswith(comment):
+            pass
+        elif header and head is None and stripped:
+            head = stripped
+        elif stripped:
+            return pos, line, head
+        pos, line = end + 1, line + 1
+    return None
+
+
+def _plain_numbers(data: bytes, delimiter: str) -> bool:
+    """:func:`_fast_path_ok` of the token path, on ASCII bytes: only digits, ``eE.+-``, spaces, tabs,
+    newlines and the delimiter, and no literal that could underflow."""
+    if data.translate(None, b"0123456789eE.+- \t\n" + delimiter.encode()):
+        return False
+    if _ZERO_RUN_BYTES in data:
+        return False
+    return not ((b"e-" in data or b"E-" in data) and _NEG_EXPONENT_3_BYTES.search(data))
+
+
+_ZERO_RUN_BYTES = b"0" * 200
+_NEG_EXPONENT_3_BYTES = re.compile(rb"[eE]-0*[1-9][0-9]{2}")
+
+
+def _arrow_rows(spec: DatasetSpec, text: str, delimiter: str, max_abs: float) -> RawRows | None:
+    """The rows of a delimited file of plain numbers, parsed by Arrow, or None when the token path
+    must look (it raises the error, or takes what this does not: quotes, blank-only lines, comments
+    after the data, a header that names no column...).
+
+    The same values as the token path: Arrow's float parser rounds correctly, as ``float()`` does, and
+    on the characters allowed here it accepts exactly the tokens :data:`~trajprep.readers.text.NUMBER`
+    does (tests/test_spec_fast.py); every check of :func:`_numeric_rows` runs over the parsed columns.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    fmt = spec.format
+    start = _data_start(text, fmt.comment, fmt.header)
+    if start is None:
+        return None
+    offset, first_line, head = start
+    body = text[offset:]
+    if not body.isascii():
+        return None
+    data = body.encode("ascii")
+    if not _plain_numbers(data, delimiter) or (fmt.comment is not None and fmt.comment.encode() in data):
+        return None
+    first_end = data.find(b"\n")
+    ncols = (data[: len(data) if first_end == -1 else first_end]).count(delimiter.encode()) + 1
+    named = spec.columns.named()
+    if fmt.header:
+        names = [c.strip() for c in next(csv.reader([head], delimiter=delimiter))]
+        if len(names) != ncols or any(name not in names for name in named.values()):
+            return None
+        index = {role: names.index(name) for role, name in named.items()}
+    else:
+        index = {role: int(pos) - 1 for role, pos in named.items()}
+        if any(col >= ncols for col in index.values()):
+            return None
+    clock_role = "frame" if "frame" in index else "time"
+    roles = (clock_role, "agent", "x", "y")
+    used = sorted(set(index[r] for r in roles))
+    try:
+        table = pacsv.read_csv(
+            pa.py_buffer(data),
+            read_options=pacsv.ReadOptions(use_threads=False, column_names=[f"c{i}" for i in range(ncols)]),
+            parse_options=pacsv.ParseOptions(delimiter=delimiter, quote_char=False, double_quote=False, escape_char=False,
+                                             newlines_in_values=False, ignore_empty_lines=True),
+            convert_options=pacsv.ConvertOptions(include_columns=[f"c{i}" for i in used], column_types={f"c{i}": pa.float64() for i in used},
+                                                 null_values=[], strings_can_be_null=False, quoted_strings_can_be_null=False),
+        )
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None  # a row of another width, a token that is no number...: the token path names it
+    # the 1-based line of each row: Arrow skips empty lines (a line of spaces is a row, refused above)
+    buf = np.frombuffer(data, dtype=np.uint8)
+    newlines = np.flatnonzero(buf == 10)
+    ends = np.append(newlines, len(data)) if not data.endswith(b"\n") else newlines
+    starts = np.concatenate(([0], newlines[: len(ends) - 1] + 1))
+    lines = (np.flatnonzero(ends > starts) + first_line).astype(np.int64)
+    if len(lines) != table.num_rows or len(lines) == 0:
+        return None
+    columns = {}
+    for role in roles:
+        column = table.column(f"c{index[role]}")
+        if column.null_count:
+            return None
+        columns[role] = column.to_numpy()
+    values = np.column_stack([columns[r] for r in roles])  # a copy: Arrow's buffers are read-only
+    if not np.isfinite(values).all() or (np.abs(values[:, 2:4]) > max_abs).any():
+        return None
+    integral = (0, 1) if clock_role == "frame" else (1,)
+    if any((values[:, c] != np.round(values[:, c])).any() or (np.abs(values[:, c]) > 2**53).any() for c in integral):
+        return None
+    clock = values[:, 0]
+    if clock_role == "frame":
+        clock = clock.astype(np.int64)
+        if ((clock < 0) | (clock > MAX_FRAME)).any():
+            return None
+    elif (clock < 0).any():
+        return None
+    return RawRows(clock, values[:, 1].astype(np.int64), values[:, 2:4], lines, None, None)
 
 
 def _numeric_rows(spec: DatasetSpec, path: Path, cells: np.ndarray, index: dict[str, int], lines: np.ndarray, max_abs: float) -> RawRows:
