@@ -57,6 +57,7 @@ from trajprep.readers.text import (
     check_track_order,
     check_whitespace,
     integer_column,
+    read_bytes,
     read_text,
     split_fast,
     split_rows,
@@ -142,6 +143,10 @@ def _split(path: Path, text: str, delimiter: str | None, fast: bool) -> tuple[np
     numbered = [(n, line) for n, line in enumerate(text.split("\n"), start=1) if line.strip()]
     if not numbered:
         raise InputFormatError(path, None, "", "no data rows (empty file)")
+    cr = text.find("\r")
+    if cr != -1:  # decode_text made CRLFs LFs: this one is alone (the csv module would raise its own error)
+        n = text.count("\n", 0, cr) + 1
+        raise InputFormatError(path, n, text.split("\n", n)[n - 1].strip(), "carriage return inside a line (line ends are LF or CRLF)")
     rows = list(csv.reader([line for _, line in numbered], delimiter=delimiter))
     ncols = len(rows[0])
     for (n, line), row in zip(numbered, rows):
@@ -151,22 +156,32 @@ def _split(path: Path, text: str, delimiter: str | None, fast: bool) -> tuple[np
     return cells, np.array([n for n, _ in numbered], dtype=np.int64)
 
 
+_DELIMITERS: dict[str, str | None] = {"whitespace": None, "comma": ",", "tab": "\t", "semicolon": ";"}
+
+
 def read_delimited(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
     """A delimited text file's rows (``format`` and ``columns`` of ``spec``).
 
     A comma, tab or semicolon file of plain numbers (no class, scene or missing marker) is parsed by
     Arrow's CSV reader and checked column by column (:func:`_arrow_rows`); anything that check does
-    not accept, and every other file, goes through the token path below, which names the file, line
-    and value of an error.
+    not accept, and every other file, goes through :func:`read_delimited_tokens`, which names the
+    file, line and value of an error.
     """
     fmt, cols = spec.format, spec.columns
-    raw = read_text(path)
-    delimiter = {"whitespace": None, "comma": ",", "tab": "\t", "semicolon": ";"}[fmt.delimiter]
+    delimiter = _DELIMITERS[fmt.delimiter]
     if delimiter is not None and not fmt.missing and "class" not in cols.named() and "scene" not in cols.named():
-        rows = _arrow_rows(spec, raw, delimiter, max_abs)
+        rows = _arrow_rows(spec, read_bytes(path), delimiter, max_abs)
         if rows is not None:
             return rows
-    text, head = _blank_lines(raw, fmt.comment, fmt.header)
+    return read_delimited_tokens(spec, path, max_abs)
+
+
+def read_delimited_tokens(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
+    """:func:`read_delimited` through the token path alone: each line split into cells, every error
+    named with its line and value (what the Arrow path falls back to, and what it is tested against)."""
+    fmt, cols = spec.format, spec.columns
+    delimiter = _DELIMITERS[fmt.delimiter]
+    text, head = _blank_lines(read_text(path), fmt.comment, fmt.header)
     if fmt.header:
         if head is None:
             raise InputFormatError(path, None, "", "no header row (format.header = true)")
@@ -197,16 +212,22 @@ def read_delimited(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
 _PREFIX_LINES = 1000  # comment, blank and header lines looked at one by one before the data
 
 
-def _data_start(text: str, comment: str | None, header: bool) -> tuple[int, int, str | None] | None:
-    """(offset, 1-based line) of the first data line and the header line (stripped), as
-    :func:`_blank_lines` sees them; None when the data does not start within ``_PREFIX_LINES`` lines."""
+def _data_start(data: bytes, comment: str | None, header: bool) -> tuple[int, int, str | None] | None:
+    """(byte offset, 1-based line) of the first data line and the header line (stripped), as
+    :func:`_blank_lines` sees them in :func:`~trajprep.readers.text.decode_text`'s text; None when the
+    data does not start within ``_PREFIX_LINES`` lines or a line before it is no UTF-8 (the token path
+    names the error)."""
     pos, line, head = 0, 1, None
     for _ in range(_PREFIX_LINES):
-        if pos >= len(text):
+        if pos >= len(data):
             return None
-        end = text.find("\n", pos)
-        end = len(text) if end == -1 else end
-        stripped = text[pos:end].strip()
+        end = data.find(b"\n", pos)
+        end = len(data) if end == -1 else end
+        try:
+            # strip() drops the CR of a CRLF as decode_text does; a lone CR is stripped as whitespace there too
+            stripped = data[pos:end].decode("utf-8").strip()
+        except UnicodeDecodeError:
+            return None
         if comment is not None and stripped.startswith(comment):
             pass
         elif header and head is None and stripped:
@@ -217,45 +238,57 @@ def _data_start(text: str, comment: str | None, header: bool) -> tuple[int, int,
     return None
 
 
-def _plain_numbers(data: bytes, delimiter: str) -> bool:
-    """:func:`_fast_path_ok` of the token path, on ASCII bytes: only digits, ``eE.+-``, spaces, tabs,
-    newlines and the delimiter, and no literal that could underflow."""
-    if data.translate(None, b"0123456789eE.+- \t\n" + delimiter.encode()):
+def _plain_numbers(data: bytes, start: int, delimiter: str) -> bool:
+    """:func:`_fast_path_ok` of the token path on ``data[start:]`` (no copy of it is made): only
+    digits, ``eE.+-``, spaces, tabs, newlines and the delimiter (so ASCII, and no CR), and no literal
+    that could underflow."""
+    allowed = b"0123456789eE.+- \t\n" + delimiter.encode()
+    # what is left of the whole file once the allowed bytes are deleted is what is left of its prefix
+    if data.translate(None, allowed) != data[:start].translate(None, allowed):
         return False
-    if _ZERO_RUN_BYTES in data:
+    if data.find(_ZERO_RUN_BYTES, start) != -1:
         return False
-    return not ((b"e-" in data or b"E-" in data) and _NEG_EXPONENT_3_BYTES.search(data))
+    # a one-byte find is a memchr; the two-byte "e-" is searched for only where there is an exponent
+    if data.find(b"e", start) == -1 and data.find(b"E", start) == -1:
+        return True
+    return _NEG_EXPONENT_3_BYTES.search(data, start) is None
 
 
 _ZERO_RUN_BYTES = b"0" * 200
 _NEG_EXPONENT_3_BYTES = re.compile(rb"[eE]-0*[1-9][0-9]{2}")
 
 
-def _arrow_rows(spec: DatasetSpec, text: str, delimiter: str, max_abs: float) -> RawRows | None:
-    """The rows of a delimited file of plain numbers, parsed by Arrow, or None when the token path
-    must look (it raises the error, or takes what this does not: quotes, blank-only lines, comments
-    after the data, a header that names no column...).
+def _arrow_rows(spec: DatasetSpec, data: bytes, delimiter: str, max_abs: float) -> RawRows | None:
+    """The rows of a delimited file of plain numbers (``data``: its bytes, BOM removed), parsed by
+    Arrow, or None when the token path must look (it raises the error, or takes what this does not:
+    quotes, blank-only lines, comments after the data, a header that names no column...).
 
     The same values as the token path: Arrow's float parser rounds correctly, as ``float()`` does, and
     on the characters allowed here it accepts exactly the tokens :data:`~trajprep.readers.text.NUMBER`
-    does (tests/test_spec_fast.py); every check of :func:`_numeric_rows` runs over the parsed columns.
+    does, spaces and tabs around them trimmed as the token path's ``strip()`` (tests/test_spec_fast.py);
+    every check of :func:`_numeric_rows` runs over the parsed columns.
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
     fmt = spec.format
-    start = _data_start(text, fmt.comment, fmt.header)
+    start = _data_start(data, fmt.comment, fmt.header)
     if start is None:
         return None
     offset, first_line, head = start
-    body = text[offset:]
-    if not body.isascii():
+    # the body data[offset:] is read in place (offsets, a buffer slice): a copy of a large file costs
+    # as much as the checks
+    if data.find(b"\r", offset) != -1:
+        # CRLF line ends, as decode_text reads them; a lone CR (refused there) stays and fails the check below
+        body = data[offset:]
+        if body.count(b"\r") != body.count(b"\r\n"):
+            return None
+        data, offset = body.replace(b"\r\n", b"\n"), 0
+        del body
+    if not _plain_numbers(data, offset, delimiter) or (fmt.comment is not None and data.find(fmt.comment.encode(), offset) != -1):
         return None
-    data = body.encode("ascii")
-    if not _plain_numbers(data, delimiter) or (fmt.comment is not None and fmt.comment.encode() in data):
-        return None
-    first_end = data.find(b"\n")
-    ncols = (data[: len(data) if first_end == -1 else first_end]).count(delimiter.encode()) + 1
+    first_end = data.find(b"\n", offset)
+    ncols = data.count(delimiter.encode(), offset, len(data) if first_end == -1 else first_end) + 1
     named = spec.columns.named()
     if fmt.header:
         names = [c.strip() for c in next(csv.reader([head], delimiter=delimiter))]
@@ -271,7 +304,7 @@ def _arrow_rows(spec: DatasetSpec, text: str, delimiter: str, max_abs: float) ->
     used = sorted(set(index[r] for r in roles))
     try:
         table = pacsv.read_csv(
-            pa.py_buffer(data),
+            pa.py_buffer(data).slice(offset),
             read_options=pacsv.ReadOptions(use_threads=False, column_names=[f"c{i}" for i in range(ncols)]),
             parse_options=pacsv.ParseOptions(delimiter=delimiter, quote_char=False, double_quote=False, escape_char=False,
                                              newlines_in_values=False, ignore_empty_lines=True),
@@ -280,34 +313,42 @@ def _arrow_rows(spec: DatasetSpec, text: str, delimiter: str, max_abs: float) ->
         )
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
         return None  # a row of another width, a token that is no number...: the token path names it
-    # the 1-based line of each row: Arrow skips empty lines (a line of spaces is a row, refused above)
-    buf = np.frombuffer(data, dtype=np.uint8)
-    newlines = np.flatnonzero(buf == 10)
-    ends = np.append(newlines, len(data)) if not data.endswith(b"\n") else newlines
-    starts = np.concatenate(([0], newlines[: len(ends) - 1] + 1))
-    lines = (np.flatnonzero(ends > starts) + first_line).astype(np.int64)
-    if len(lines) != table.num_rows or len(lines) == 0:
+    n = table.num_rows
+    body_lines = data.count(b"\n", offset) + (0 if data.endswith(b"\n") else 1)
+    if n == 0:
         return None
+    if n == body_lines:  # no empty line: each line a row (the common case, no per-byte pass)
+        lines = np.arange(first_line, first_line + n, dtype=np.int64)
+    else:
+        # the 1-based line of each row: Arrow skips empty lines (a line of spaces is a row, refused above)
+        size = len(data) - offset
+        newlines = np.flatnonzero(np.frombuffer(data, dtype=np.uint8, offset=offset) == 10)
+        ends = np.append(newlines, size) if not data.endswith(b"\n") else newlines
+        starts = np.concatenate(([0], newlines[: len(ends) - 1] + 1))
+        lines = (np.flatnonzero(ends > starts) + first_line).astype(np.int64)
+        if len(lines) != n:
+            return None
+    del data
     columns = {}
     for role in roles:
         column = table.column(f"c{index[role]}")
         if column.null_count:
             return None
         columns[role] = column.to_numpy()
-    values = np.column_stack([columns[r] for r in roles])  # a copy: Arrow's buffers are read-only
-    if not np.isfinite(values).all() or (np.abs(values[:, 2:4]) > max_abs).any():
+    del table
+    clock, agents, x, y = (columns[r] for r in roles)
+    if not (np.isfinite(clock).all() and np.isfinite(agents).all()):
         return None
-    integral = (0, 1) if clock_role == "frame" else (1,)
-    if any((values[:, c] != np.round(values[:, c])).any() or (np.abs(values[:, c]) > 2**53).any() for c in integral):
+    if ((x > max_abs) | (x < -max_abs) | (y > max_abs) | (y < -max_abs)).any() or not (np.isfinite(x).all() and np.isfinite(y).all()):
         return None
-    clock = values[:, 0]
-    if clock_role == "frame":
-        clock = clock.astype(np.int64)
-        if ((clock < 0) | (clock > MAX_FRAME)).any():
+    for column in (clock, agents) if clock_role == "frame" else (agents,):
+        if (column != np.round(column)).any() or (np.abs(column) > 2**53).any():
             return None
-    elif (clock < 0).any():
+    if (clock < 0).any() or (clock_role == "frame" and (clock > MAX_FRAME).any()):
         return None
-    return RawRows(clock, values[:, 1].astype(np.int64), values[:, 2:4], lines, None, None)
+    # copies: Arrow's buffers are read-only, the token path's arrays are not
+    clock = clock.astype(np.int64) if clock_role == "frame" else clock.copy()
+    return RawRows(clock, agents.astype(np.int64), np.column_stack([x, y]), lines, None, None)
 
 
 def _numeric_rows(spec: DatasetSpec, path: Path, cells: np.ndarray, index: dict[str, int], lines: np.ndarray, max_abs: float) -> RawRows:
