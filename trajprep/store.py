@@ -61,6 +61,33 @@ def open_store_output(out: Path, data_root: Path | None = None) -> OutputDir:
     return OutputDir(out, "store", protected={"the data root": data_root})
 
 
+TRACK_ORDER = ("scene", "subset", "agent_id", "frame")  # the rows' order in a tracks file
+
+
+def sort_tracks(tracks: pl.DataFrame) -> pl.DataFrame:
+    """``tracks`` in store order (:data:`TRACK_ORDER`): the rows ``tracks.sort(TRACK_ORDER)`` gives.
+
+    Not that sort itself: it compares the scene and subset strings of every row (3 CPU-s of a 1.9 M-row
+    spec ingest, more than parsing it). A reader's rows come scene by scene, so the strings are
+    ranked once per run of equal (scene, subset) and numpy's stable lexsort orders the integers. The
+    keys of a store's rows are unique (the readers refuse a duplicated (frame, agent) row), so any
+    correct sort gives the same rows; a null key takes polars' sort, which puts nulls first.
+    """
+    keys = tracks.select(TRACK_ORDER)
+    if tracks.height < 2 or any(keys[name].null_count() for name in TRACK_ORDER):
+        return tracks.sort(list(TRACK_ORDER))
+    run = keys.select(pl.struct("scene", "subset").rle_id())[:, 0].to_numpy()
+    firsts = np.flatnonzero(np.concatenate(([True], run[1:] != run[:-1])))
+    names = list(zip(keys["scene"].gather(firsts).to_list(), keys["subset"].gather(firsts).to_list()))
+    # Python orders str by code point, polars by UTF-8 bytes: the same order
+    rank = {name: i for i, name in enumerate(sorted(set(names)))}
+    scene_rank = np.array([rank[name] for name in names], dtype=np.int64)[run]
+    order = np.lexsort((keys["frame"].to_numpy(), keys["agent_id"].to_numpy(), scene_rank))
+    if np.array_equal(order, np.arange(len(order))):
+        return tracks
+    return tracks[order]
+
+
 def write_store(
     out: Path | OutputDir,
     produced: dict[str, SourceTables],
@@ -96,7 +123,7 @@ def write_store(
         kept_scenes = [old_scenes.filter(pl.col("dataset") == name) for name in datasets_meta if name not in produced]
     with contextlib.ExitStack() as pending:  # renames happen when every file is complete
         for name, tables in produced.items():
-            tracks = tables.tracks.sort(["scene", "subset", "agent_id", "frame"])
+            tracks = sort_tracks(tables.tracks)
             tmp = pending.enter_context(od.atomic(dataset_file(name)))
             write_parquet(tracks, tmp)
             files[dataset_file(name)] = file_record(tmp)

@@ -334,7 +334,7 @@ def _arrow_rows(spec: DatasetSpec, data: bytes, delimiter: str, max_abs: float) 
         column = table.column(f"c{index[role]}")
         if column.null_count:
             return None
-        columns[role] = column.to_numpy()
+        columns[role] = _float_column(column)
     del table
     clock, agents, x, y = (columns[r] for r in roles)
     if not (np.isfinite(clock).all() and np.isfinite(agents).all()):
@@ -346,9 +346,20 @@ def _arrow_rows(spec: DatasetSpec, data: bytes, delimiter: str, max_abs: float) 
             return None
     if (clock < 0).any() or (clock_role == "frame" and (clock > MAX_FRAME).any()):
         return None
-    # copies: Arrow's buffers are read-only, the token path's arrays are not
-    clock = clock.astype(np.int64) if clock_role == "frame" else clock.copy()
+    clock = clock.astype(np.int64) if clock_role == "frame" else clock
     return RawRows(clock, agents.astype(np.int64), np.column_stack([x, y]), lines, None, None)
+
+
+def _float_column(column: Any) -> np.ndarray:
+    """A null-free float64 Arrow column as one writable numpy array (as the token path's arrays are),
+    copied from its buffers: ``Array.to_numpy`` would import pandas, a second of a CLI run."""
+    out = np.empty(len(column), dtype=np.float64)
+    pos = 0
+    for chunk in column.chunks:
+        n = len(chunk)
+        out[pos : pos + n] = np.frombuffer(chunk.buffers()[1], dtype=np.float64, count=n, offset=chunk.offset * 8)
+        pos += n
+    return out
 
 
 def _numeric_rows(spec: DatasetSpec, path: Path, cells: np.ndarray, index: dict[str, int], lines: np.ndarray, max_abs: float) -> RawRows:
