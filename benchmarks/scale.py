@@ -11,21 +11,24 @@ straight-ish for 20-120 s and replaced by a new id when they leave (ids increase
 1.92 M rows, ~48 MB.
 
 ``run`` makes each crowd in a temporary directory and times each stage as its own ``trajprep``
-process (what a user runs), whole-process wall time and peak RSS (``wait4``'s ``ru_maxrss``):
+process (what a user runs), whole-process wall time, CPU time (user + system) and peak RSS
+(``wait4``'s rusage); ``--src /work/main --src .`` times two checkouts on the same crowds (before /
+after):
 
 - ``ingest``: ``trajprep ingest --spec crowd.toml`` into a new store;
 - ``label``: ``trajprep label`` of the test phase (windows, prompt sets, the six labels);
 - ``export``: ``trajprep export --phases test --variants meter-nocontext``;
 - ``baselines``: ``trajprep eval baselines`` (the test phase's windows).
 
-Every figure is printed with ``/proc/loadavg`` before and after (the machine may be shared).
-Goal (issue #30): the 20 x 38,400 s crowd ingests in <= 3 s and <= 600 MiB.
+Every figure is printed with ``/proc/loadavg`` before and after (the machine may be shared: compare
+CPU seconds there). Goal (issue #30): the 20 x 38,400 s crowd ingests in <= 3 s and <= 600 MiB.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -108,8 +111,9 @@ def loadavg() -> str:
         return "?"
 
 
-def timed(cmd: list[str], env: dict[str, str]) -> tuple[float, float, str]:
-    """(wall s, peak RSS MiB, output) of one process (its children's peaks are not included)."""
+def timed(cmd: list[str], env: dict[str, str]) -> tuple[float, float, float, str]:
+    """(wall s, CPU s (user + system), peak RSS MiB, output) of one process (``wait4``'s rusage: its
+    children's are not included). CPU seconds are the figure to compare on a loaded machine."""
     start = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env)
     out = proc.stdout.read().decode() if proc.stdout else ""
@@ -117,7 +121,7 @@ def timed(cmd: list[str], env: dict[str, str]) -> tuple[float, float, str]:
     wall = time.perf_counter() - start
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"failed: {' '.join(cmd)}\n{out}")
-    return wall, usage.ru_maxrss / 1024, out
+    return wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss / 1024, out
 
 
 def stage_commands(stage: str, data: Path, store: Path, work: Path) -> list[str]:
@@ -135,24 +139,31 @@ def stage_commands(stage: str, data: Path, store: Path, work: Path) -> list[str]
 
 
 def run(args: argparse.Namespace) -> int:
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     stages = [s for s in args.stages.split(",") if s]
-    print(f"# benchmarks/scale.py run, python {sys.version.split()[0]}, {os.cpu_count()} CPUs")
+    sources = [Path(p).resolve() for p in (args.src or [str(ROOT)])]
+    print(f"# benchmarks/scale.py run, python {sys.version.split()[0]}, {os.cpu_count()} CPUs, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     for size in args.sizes.split(","):
         walkers, seconds = size.split("x")
         tmp = Path(tempfile.mkdtemp(prefix="trajprep-scale-", dir=args.keep))
         try:
-            data, store = tmp / "data", tmp / "store"
+            data = tmp / "data"
             _, rows = write_crowd(data, int(walkers), float(seconds), args.seed)
             mb = (data / "crowd.csv").stat().st_size / 1e6
             print(f"crowd {walkers} walkers x {float(seconds):,.0f} s: {rows:,} rows, {mb:.1f} MB of CSV")
-            for stage in stages:
-                before = loadavg()
-                wall, rss, out = timed(stage_commands(stage, data, store, tmp), env)
-                extra = f"  {rows / wall / 1e6:.2f} M rows/s whole process" if stage == "ingest" else ""
-                print(f"  {stage:10s} {wall:7.2f} s  peak RSS {rss:7.0f} MiB{extra}  (load {before} -> {loadavg()})")
-                if args.verbose:
-                    print("    " + out.strip().replace("\n", "\n    "))
+            for src in sources:  # each checkout in turn on the same crowd (before / after)
+                env = {**os.environ, "PYTHONPATH": str(src) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+                work = tmp / src.name
+                store = work / "store"
+                for stage in stages:
+                    before = loadavg()
+                    wall, cpu, rss, out = timed(stage_commands(stage, data, store, work), env)
+                    extra = f"  {rows / wall / 1e6:.2f} M rows/s whole process" if stage == "ingest" else ""
+                    found = re.search(r"(\d+) targets", out)
+                    extra += f"  {int(found.group(1)):,} targets" if stage == "label" and found else ""
+                    print(f"  {src.name:14s} {stage:10s} {wall:7.2f} s  {cpu:6.2f} CPU-s  peak RSS {rss:6.0f} MiB{extra}  (load {before} -> {loadavg()})")
+                    if args.verbose:
+                        print("    " + out.strip().replace("\n", "\n    "))
+                shutil.rmtree(work, ignore_errors=True)
         finally:
             if args.keep is None:
                 shutil.rmtree(tmp, ignore_errors=True)
@@ -173,6 +184,7 @@ def main() -> int:
     p_run.add_argument("--seed", type=int, default=0)
     p_run.add_argument("--keep", default=None, help="make the temporary directories here and keep them")
     p_run.add_argument("--verbose", action="store_true", help="print each command's output")
+    p_run.add_argument("--src", action="append", help="a trajprep checkout to time (repeat: each in turn on the same crowd; default this one)")
     args = parser.parse_args()
     if args.cmd == "crowd":
         spec, rows = write_crowd(Path(args.out), args.walkers, args.seconds, args.seed)

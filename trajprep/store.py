@@ -82,10 +82,11 @@ def sort_tracks(tracks: pl.DataFrame) -> pl.DataFrame:
     # Python orders str by code point, polars by UTF-8 bytes: the same order
     rank = {name: i for i, name in enumerate(sorted(set(names)))}
     scene_rank = np.array([rank[name] for name in names], dtype=np.int64)[run]
-    order = np.lexsort((keys["frame"].to_numpy(), keys["agent_id"].to_numpy(), scene_rank))
-    if np.array_equal(order, np.arange(len(order))):
-        return tracks
-    return tracks[order]
+    frame, agent = keys["frame"].to_numpy(), keys["agent_id"].to_numpy()
+    r0, r1, a0, a1, f0, f1 = scene_rank[:-1], scene_rank[1:], agent[:-1], agent[1:], frame[:-1], frame[1:]
+    if ((r1 > r0) | ((r1 == r0) & ((a1 > a0) | ((a1 == a0) & (f1 > f0))))).all():
+        return tracks  # in order already (the spec reader yields its rows so): no copy of the table
+    return tracks[np.lexsort((frame, agent, scene_rank))]
 
 
 def write_store(

@@ -117,8 +117,19 @@ class Tracks:
 
     def table(self, dataset: str, record: SceneRecord) -> pl.DataFrame:
         """Track rows in the store schema (time from the record's fps, or ``times``)."""
-        metres, pixels = (np.full((len(self.frames), 2), np.nan) if v is None else np.asarray(v, dtype=np.float64) for v in (self.metres, self.pixels))
-        table = pl.DataFrame(
+        n = len(self.frames)
+        # Unknown coordinates are nulls in the store, never NaN: an unknown pair is all nulls, a NaN is
+        # filled only in a column that has one (no NaN table to fill, no second copy of the columns)
+        coords: dict[str, np.ndarray | pl.Series] = {}
+        for names, values in ((("x", "y"), self.metres), (("px", "py"), self.pixels)):
+            array = None if values is None else np.asarray(values, dtype=np.float64)
+            for i, name in enumerate(names):
+                if array is None:
+                    coords[name] = pl.repeat(None, n, dtype=pl.Float64, eager=True)
+                else:
+                    column = array[:, i]
+                    coords[name] = pl.Series(name, column).fill_nan(None) if np.isnan(column).any() else column
+        return pl.DataFrame(
             {
                 "dataset": dataset,
                 "scene": record.scene,
@@ -127,16 +138,11 @@ class Tracks:
                 "time_s": np.asarray(self.frames, dtype=np.float64) / record.native_fps if self.times is None else np.asarray(self.times, dtype=np.float64),
                 "agent_id": np.asarray(self.agents, dtype=np.int64),
                 "agent_class": self.agent_class,
-                "x": metres[:, 0],
-                "y": metres[:, 1],
-                "px": pixels[:, 0],
-                "py": pixels[:, 1],
+                **coords,
                 "generated": self.generated,
                 "source_line": np.asarray(self.lines, dtype=np.int64),
             }
         )
-        # Unknown coordinates are nulls in the store, never NaN.
-        return table.with_columns(pl.col("x", "y", "px", "py").fill_nan(None))
 
 
 @dataclass

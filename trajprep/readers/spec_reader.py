@@ -563,6 +563,17 @@ def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_p
 # ---------------------------------------------------------------- the reader
 
 
+def _track_order(frames: np.ndarray, agents: np.ndarray) -> np.ndarray | None:
+    """The permutation putting rows in (agent, frame) order, or None when they are in it already
+    (the resampled rows of ``linear`` are; a file in frame order is not)."""
+    if len(frames) < 2:
+        return None
+    a0, a1, f0, f1 = agents[:-1], agents[1:], frames[:-1], frames[1:]
+    if ((a1 > a0) | ((a1 == a0) & (f1 > f0))).all():
+        return None
+    return np.lexsort((frames, agents))
+
+
 @dataclass(frozen=True)
 class SceneFile:
     """One scene of a spec dataset: its file, files entry and name (and its rows' selector in the file)."""
@@ -688,10 +699,14 @@ class SpecReader(Reader):
     def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks]]:
         spec, bound = self.spec, self.options.max_abs_coordinate
         clock_is_frame = spec.columns.frame is not None
-        for sf in self.scene_files(data_root):
+        scene_files = self.scene_files(data_root)
+        last_use = {sf.path: i for i, sf in enumerate(scene_files)}
+        for i, sf in enumerate(scene_files):
             key = f"files[{sf.files.index}]"
             s, group, h_file, image = self._scene_paths(data_root, sf)
             rows = self._read_rows(sf.path)
+            if last_use[sf.path] == i:  # its last scene: the parsed file is not held while the store is written
+                del self._rows[sf.path]
             if spec.columns.scene is not None:
                 rows = rows.take(rows.scenes == sf.scene)
             if rows.clock.size == 0:
@@ -732,8 +747,15 @@ class SpecReader(Reader):
                 metadata["dropped_classes_rows"] = rows.dropped_classes
             record = SceneRecord(sf.scene, sf.files.subset, sf.path, fps, frame_step, "px" if s.units == "px" else "m", h_store,
                                  image_path=image, image_group=group, image_wh=wh, metadata=metadata)
+            # the store's row order, on these arrays: write_store's sort then finds the rows in order
+            # and copies no table (every check above has named its first bad row in file order)
+            order = _track_order(out["frames"], out["agents"])
+            if order is not None:
+                out = {name: None if a is None else a[order] for name, a in out.items()}
+                metres, pixels = metres[order], None if pixels is None else pixels[order]
             agent_class = "pedestrian" if out["classes"] is None else out["classes"]
             yield record, TimedTracks(out["frames"], out["agents"], metres, pixels, out["lines"], agent_class, out["generated"], times=out["times"])
+            del rows, out, metres, pixels
 
     def recorded_options(self) -> dict[str, object]:
         """The spec (path, sha256, parsed TOML) and the shared bounds: a changed spec re-ingests this dataset."""
