@@ -474,29 +474,34 @@ READ_FORMAT = {"text": read_delimited, "parquet": read_parquet_rows, "ndjson": r
 # ---------------------------------------------------------------- resampling
 
 
-def _native_step(frames: np.ndarray, agents: np.ndarray, given: int | None) -> int:
-    """Native frames between samples: the spec's ``frame_step``, else the gcd of each track's steps."""
+def _native_step(frames: np.ndarray, agents: np.ndarray, given: int | None, order: np.ndarray | None = None) -> int:
+    """Native frames between samples: the spec's ``frame_step``, else the gcd of each track's steps
+    (``order``: the rows' (agent, frame) order, if the caller has it)."""
     if given is not None:
         return given
-    order = np.lexsort((frames, agents))
+    order = np.lexsort((frames, agents)) if order is None else order
     f, a = frames[order], agents[order]
     steps = (f[1:] - f[:-1])[a[1:] == a[:-1]]
     steps = steps[steps > 0]
     return int(np.gcd.reduce(steps)) if steps.size else 1
 
 
-def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_path: str, key: str) -> tuple[dict[str, np.ndarray], dict[str, Any], float, int]:
+def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_path: str, key: str,
+                   order: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any], float, int]:
     """``rows`` on the 0.4 s grid: (arrays frames/times/agents/xy/lines/generated/classes, the record
-    of what was done, native fps, frame step)."""
+    of what was done, native fps, frame step). ``order``: the rows' (agent, clock) order when the caller
+    has it (``np.lexsort((lines, agents))`` of rows that passed :func:`check_track_order`: the same
+    permutation), so that it is not sorted again."""
+    given_order = order
     clock, agents, xy, lines, classes = rows.clock, rows.agents, rows.xy, rows.lines, rows.classes
     fps = s.frame_rate
     if clock_is_frame:
-        step = _native_step(clock, agents, s.frame_step)
+        step = _native_step(clock, agents, s.frame_step, given_order)
         native_s = step / fps
     else:
         fps = fps or 1.0 / STEP_S
         step = 1
-        order = np.lexsort((clock, agents))
+        order = np.lexsort((clock, agents)) if given_order is None else given_order
         diffs = np.diff(clock[order])[agents[order][1:] == agents[order][:-1]]
         diffs = diffs[diffs > 0]
         native_s = float(diffs.min()) if diffs.size else STEP_S
@@ -531,7 +536,7 @@ def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_p
         generated = generated[keep]
         frame_step = k
     else:
-        order = np.lexsort((clock, agents))  # resample_tracks takes each track's rows in time order
+        order = np.lexsort((clock, agents)) if given_order is None else given_order  # resample_tracks takes each track's rows in time order
         clock, agents, xy, lines = clock[order], agents[order], xy[order], lines[order]
         classes = None if classes is None else classes[order]
         grid_frames = STEP_S * fps
@@ -563,11 +568,13 @@ def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_p
 # ---------------------------------------------------------------- the reader
 
 
-def _track_order(frames: np.ndarray, agents: np.ndarray) -> np.ndarray | None:
-    """The permutation putting rows in (agent, frame) order, or None when they are in it already
-    (the resampled rows of ``linear`` are; a file in frame order is not)."""
+def _track_order(frames: np.ndarray, agents: np.ndarray, known: np.ndarray | None = None) -> np.ndarray | None:
+    """The permutation putting rows in (agent, frame) order (``known``: it, if the caller has it), or
+    None when they are in it already (the resampled rows of ``linear`` are; a file in frame order is not)."""
     if len(frames) < 2:
         return None
+    if known is not None:
+        return None if np.array_equal(known, np.arange(len(known))) else known
     a0, a1, f0, f1 = agents[:-1], agents[1:], frames[:-1], frames[1:]
     if ((a1 > a0) | ((a1 == a0) & (f1 > f0))).all():
         return None
@@ -711,8 +718,11 @@ class SpecReader(Reader):
                 rows = rows.take(rows.scenes == sf.scene)
             if rows.clock.size == 0:
                 raise InputFormatError(sf.path, None, sf.scene, "no rows left for this scene (after keep_classes / missing positions)")
-            check_track_order(sf.path, rows.clock, rows.agents, rows.lines)
-            out, resampling, fps, frame_step = resample_scene(rows, s, clock_is_frame, spec.path, key)
+            # one sort of the rows by (agent, line): the order check, the native step, the resampling
+            # and the store's row order all use it (on rows that pass the check, it is (agent, clock))
+            by_agent = np.lexsort((rows.lines, rows.agents))
+            check_track_order(sf.path, rows.clock, rows.agents, rows.lines, by_agent)
+            out, resampling, fps, frame_step = resample_scene(rows, s, clock_is_frame, spec.path, key, by_agent)
             h_world = self._homography(data_root, s, sf.scene, group or sf.scene, key)
             axes = s.axis_matrix()
             raw = out["xy"]
@@ -749,7 +759,7 @@ class SpecReader(Reader):
                                  image_path=image, image_group=group, image_wh=wh, metadata=metadata)
             # the store's row order, on these arrays: write_store's sort then finds the rows in order
             # and copies no table (every check above has named its first bad row in file order)
-            order = _track_order(out["frames"], out["agents"])
+            order = _track_order(out["frames"], out["agents"], by_agent if resampling["method"] == "none" else None)
             if order is not None:
                 out = {name: None if a is None else a[order] for name, a in out.items()}
                 metres, pixels = metres[order], None if pixels is None else pixels[order]

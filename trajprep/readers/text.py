@@ -361,11 +361,12 @@ def integer_column(path: Path, values: np.ndarray, lines: np.ndarray, col: int, 
     return column.astype(np.int64)
 
 
-def check_track_order(path: Path, frames: np.ndarray, agents: np.ndarray, lines: np.ndarray) -> None:
-    """Raise if an agent has two rows at one frame, or its frames go backwards in file order."""
+def check_track_order(path: Path, frames: np.ndarray, agents: np.ndarray, lines: np.ndarray, order: np.ndarray | None = None) -> None:
+    """Raise if an agent has two rows at one frame, or its frames go backwards in file order.
+    ``order``: ``np.lexsort((lines, agents))`` when the caller has it (it uses it again)."""
     if frames.size == 0:
         return
-    order = np.lexsort((lines, agents))
+    order = np.lexsort((lines, agents)) if order is None else order
     a, f, ln = agents[order], frames[order], lines[order]
     same_agent = a[1:] == a[:-1]
     step = f[1:] - f[:-1]
