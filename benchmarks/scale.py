@@ -1,6 +1,7 @@
 """What own data costs as it grows: synthetic crowds through the pipeline, wall time and peak memory.
 
     python benchmarks/scale.py crowd --out DIR [--walkers 20] [--seconds 38400] [--seed 0]
+    python benchmarks/scale.py parse [--walkers 20] [--seconds 38400] [--repeat 5]
     python benchmarks/scale.py run [--sizes 20x600,20x9600,20x38400,1280x600] [--stages ingest,label,export,baselines]
                                    [--keep DIR]
 
@@ -9,6 +10,10 @@ frame order) and ``DIR/crowd.toml``, its spec (``kind = "time"`` split 6:2:2, re
 ``crowd-time``): ``walkers`` people in view at every instant for ``seconds`` seconds, each walking
 straight-ish for 20-120 s and replaced by a new id when they leave (ids increase). 20 x 38,400 s is
 1.92 M rows, ~48 MB.
+
+``parse`` times the spec reader's parse of the crowd's CSV in one process and one thread (CPU
+seconds, best of ``--repeat``): the Arrow path and, once, the token path it falls back to (issue #30
+goal 1: >= 2 M rows/s on one core).
 
 ``run`` makes each crowd in a temporary directory and times each stage as its own ``trajprep``
 process (what a user runs), whole-process wall time, CPU time (user + system) and peak RSS
@@ -170,6 +175,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def parse(args: argparse.Namespace) -> int:
+    """The spec reader's parse of one crowd CSV in this process, one thread: the Arrow path
+    (``read_delimited``) and the token path (``read_delimited_tokens``), CPU seconds, best of N."""
+    sys.path.insert(0, str(ROOT))
+    from trajprep.readers.spec import load_spec
+    from trajprep.readers.spec_reader import read_delimited, read_delimited_tokens
+
+    with tempfile.TemporaryDirectory(prefix="trajprep-scale-") as tmp:
+        spec_path, rows = write_crowd(Path(tmp), args.walkers, args.seconds, args.seed)
+        spec, csv_path = load_spec(spec_path), Path(tmp) / "crowd.csv"
+        print(f"# benchmarks/scale.py parse, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}: crowd {args.walkers} x {args.seconds:,.0f} s, "
+              f"{rows:,} rows, {csv_path.stat().st_size / 1e6:.1f} MB (load {loadavg()})")
+        read_delimited(spec, csv_path, 1e6)  # imports pyarrow.csv, warms the page cache
+        for name, read in (("arrow path", read_delimited), ("token path", read_delimited_tokens)):
+            best = float("inf")
+            for _ in range(args.repeat if name == "arrow path" else 1):
+                start = time.process_time()
+                out = read(spec, csv_path, 1e6)
+                best = min(best, time.process_time() - start)
+            assert len(out.clock) == rows
+            print(f"  {name}: {best:.3f} CPU-s, {rows / best / 1e6:.2f} M rows/s  (load {loadavg()})")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
@@ -185,7 +214,14 @@ def main() -> int:
     p_run.add_argument("--keep", default=None, help="make the temporary directories here and keep them")
     p_run.add_argument("--verbose", action="store_true", help="print each command's output")
     p_run.add_argument("--src", action="append", help="a trajprep checkout to time (repeat: each in turn on the same crowd; default this one)")
+    p_parse = sub.add_parser("parse", help="time the spec reader's parse of one crowd CSV (Arrow path, token path)")
+    p_parse.add_argument("--walkers", type=int, default=20)
+    p_parse.add_argument("--seconds", type=float, default=38_400)
+    p_parse.add_argument("--seed", type=int, default=0)
+    p_parse.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
+    if args.cmd == "parse":
+        return parse(args)
     if args.cmd == "crowd":
         spec, rows = write_crowd(Path(args.out), args.walkers, args.seconds, args.seed)
         print(f"wrote {spec.parent / 'crowd.csv'} ({rows:,} rows) and {spec}")

@@ -88,12 +88,13 @@ def check_file(path: Path, record: dict, fix: str) -> str:
     return digest
 
 
-def write_parquet(frame: pl.DataFrame, path: Path) -> None:
+def write_parquet(frame: pl.DataFrame, path: Path, *, dictionary: bool | Sequence[str] = True) -> None:
     """Write ``frame`` as zstd parquet with a CRC32 checksum on every data page (pyarrow: polars'
-    own writer has no page checksums)."""
+    own writer has no page checksums). ``dictionary``: the columns to dictionary-encode (all: True)."""
     import pyarrow.parquet as pq
 
-    pq.write_table(frame.to_arrow(), path, compression="zstd", write_statistics=True, write_page_checksum=True)
+    pq.write_table(frame.to_arrow(), path, compression="zstd", write_statistics=True, write_page_checksum=True,
+                   use_dictionary=dictionary if isinstance(dictionary, bool) else list(dictionary))
 
 
 def read_parquet(

@@ -61,6 +61,10 @@ def open_store_output(out: Path, data_root: Path | None = None) -> OutputDir:
     return OutputDir(out, "store", protected={"the data root": data_root})
 
 
+# The track columns parquet dictionary-encodes: those of a few values per file. Tried on coordinates,
+# times and lines it is abandoned page by page, a third of the write's CPU, and the file grows (1.92 M
+# crowd rows: 1.09 -> 0.70 CPU-s, 26.3 -> 20.7 MB).
+DICTIONARY_COLUMNS = ("dataset", "scene", "subset", "agent_class", "generated")
 TRACK_ORDER = ("scene", "subset", "agent_id", "frame")  # the rows' order in a tracks file
 
 
@@ -126,7 +130,7 @@ def write_store(
         for name, tables in produced.items():
             tracks = sort_tracks(tables.tracks)
             tmp = pending.enter_context(od.atomic(dataset_file(name)))
-            write_parquet(tracks, tmp)
+            write_parquet(tracks, tmp, dictionary=DICTIONARY_COLUMNS)
             files[dataset_file(name)] = file_record(tmp)
             datasets_meta[name] = {
                 "file": dataset_file(name),
