@@ -62,8 +62,9 @@ def open_store_output(out: Path, data_root: Path | None = None) -> OutputDir:
 
 
 # The track columns parquet dictionary-encodes: those of a few values per file. Tried on coordinates,
-# times and lines it is abandoned page by page, a third of the write's CPU, and the file grows (1.92 M
-# crowd rows: 1.09 -> 0.70 CPU-s, 26.3 -> 20.7 MB).
+# times and lines it is abandoned page by page, a third of the write's CPU (1.92 M crowd rows: 1.09 ->
+# 0.70 CPU-s, 26.3 -> 20.7 MB; the ten built-in datasets: 42.1 -> 41.5 MB, eth-ucy's 2-decimal
+# positions alone grow, 2.8 -> 3.9 MB).
 DICTIONARY_COLUMNS = ("dataset", "scene", "subset", "agent_class", "generated")
 TRACK_ORDER = ("scene", "subset", "agent_id", "frame")  # the rows' order in a tracks file
 
