@@ -50,12 +50,14 @@ from trajprep.readers.base import (
 from trajprep.readers.resample import resample_tracks
 from trajprep.readers.spec import STEP_S, UNITS_TO_METRES, DatasetSpec, FilesSpec, SceneSettings, SpecError, SplitDef, check_matrix, parse_spec
 from trajprep.readers.text import (
+    MAX_FRAME,
     _NOT_NUMERIC_TEXT,
     _fast_path_ok,
     check_frame_range,
     check_track_order,
     check_whitespace,
     integer_column,
+    read_bytes,
     read_text,
     split_fast,
     split_rows,
@@ -141,6 +143,10 @@ def _split(path: Path, text: str, delimiter: str | None, fast: bool) -> tuple[np
     numbered = [(n, line) for n, line in enumerate(text.split("\n"), start=1) if line.strip()]
     if not numbered:
         raise InputFormatError(path, None, "", "no data rows (empty file)")
+    cr = text.find("\r")
+    if cr != -1:  # decode_text made CRLFs LFs: this one is alone (the csv module would raise its own error)
+        n = text.count("\n", 0, cr) + 1
+        raise InputFormatError(path, n, text.split("\n", n)[n - 1].strip(), "carriage return inside a line (line ends are LF or CRLF)")
     rows = list(csv.reader([line for _, line in numbered], delimiter=delimiter))
     ncols = len(rows[0])
     for (n, line), row in zip(numbered, rows):
@@ -150,11 +156,32 @@ def _split(path: Path, text: str, delimiter: str | None, fast: bool) -> tuple[np
     return cells, np.array([n for n, _ in numbered], dtype=np.int64)
 
 
+_DELIMITERS: dict[str, str | None] = {"whitespace": None, "comma": ",", "tab": "\t", "semicolon": ";"}
+
+
 def read_delimited(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
-    """A delimited text file's rows (``format`` and ``columns`` of ``spec``)."""
+    """A delimited text file's rows (``format`` and ``columns`` of ``spec``).
+
+    A comma, tab or semicolon file of plain numbers (no class, scene or missing marker) is parsed by
+    Arrow's CSV reader and checked column by column (:func:`_arrow_rows`); anything that check does
+    not accept, and every other file, goes through :func:`read_delimited_tokens`, which names the
+    file, line and value of an error.
+    """
     fmt, cols = spec.format, spec.columns
+    delimiter = _DELIMITERS[fmt.delimiter]
+    if delimiter is not None and not fmt.missing and "class" not in cols.named() and "scene" not in cols.named():
+        rows = _arrow_rows(spec, read_bytes(path), delimiter, max_abs)
+        if rows is not None:
+            return rows
+    return read_delimited_tokens(spec, path, max_abs)
+
+
+def read_delimited_tokens(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
+    """:func:`read_delimited` through the token path alone: each line split into cells, every error
+    named with its line and value (what the Arrow path falls back to, and what it is tested against)."""
+    fmt, cols = spec.format, spec.columns
+    delimiter = _DELIMITERS[fmt.delimiter]
     text, head = _blank_lines(read_text(path), fmt.comment, fmt.header)
-    delimiter = {"whitespace": None, "comma": ",", "tab": "\t", "semicolon": ";"}[fmt.delimiter]
     if fmt.header:
         if head is None:
             raise InputFormatError(path, None, "", "no header row (format.header = true)")
@@ -180,6 +207,159 @@ def read_delimited(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
     if fast and not fmt.missing and "class" not in index and "scene" not in index:
         return _numeric_rows(spec, path, cells, index, lines, max_abs)
     return _rows_from_tokens(spec, path, {role: cells[:, col] for role, col in index.items()}, lines, max_abs)
+
+
+_PREFIX_LINES = 1000  # comment, blank and header lines looked at one by one before the data
+
+
+def _data_start(data: bytes, comment: str | None, header: bool) -> tuple[int, int, str | None] | None:
+    """(byte offset, 1-based line) of the first data line and the header line (stripped), as
+    :func:`_blank_lines` sees them in :func:`~trajprep.readers.text.decode_text`'s text; None when the
+    data does not start within ``_PREFIX_LINES`` lines or a line before it is no UTF-8 (the token path
+    names the error)."""
+    pos, line, head = 0, 1, None
+    for _ in range(_PREFIX_LINES):
+        if pos >= len(data):
+            return None
+        end = data.find(b"\n", pos)
+        end = len(data) if end == -1 else end
+        try:
+            # strip() drops the CR of a CRLF as decode_text does; a lone CR is stripped as whitespace there too
+            stripped = data[pos:end].decode("utf-8").strip()
+        except UnicodeDecodeError:
+            return None
+        if comment is not None and stripped.startswith(comment):
+            pass
+        elif header and head is None and stripped:
+            head = stripped
+        elif stripped:
+            return pos, line, head
+        pos, line = end + 1, line + 1
+    return None
+
+
+def _plain_numbers(data: bytes, start: int, delimiter: str) -> bool:
+    """:func:`_fast_path_ok` of the token path on ``data[start:]`` (no copy of it is made): only
+    digits, ``eE.+-``, spaces, tabs, newlines and the delimiter (so ASCII, and no CR), and no literal
+    that could underflow."""
+    allowed = b"0123456789eE.+- \t\n" + delimiter.encode()
+    # what is left of the whole file once the allowed bytes are deleted is what is left of its prefix
+    if data.translate(None, allowed) != data[:start].translate(None, allowed):
+        return False
+    if data.find(_ZERO_RUN_BYTES, start) != -1:
+        return False
+    # a one-byte find is a memchr; the two-byte "e-" is searched for only where there is an exponent
+    if data.find(b"e", start) == -1 and data.find(b"E", start) == -1:
+        return True
+    return _NEG_EXPONENT_3_BYTES.search(data, start) is None
+
+
+_ZERO_RUN_BYTES = b"0" * 200
+_NEG_EXPONENT_3_BYTES = re.compile(rb"[eE]-0*[1-9][0-9]{2}")
+
+
+def _arrow_rows(spec: DatasetSpec, data: bytes, delimiter: str, max_abs: float) -> RawRows | None:
+    """The rows of a delimited file of plain numbers (``data``: its bytes, BOM removed), parsed by
+    Arrow, or None when the token path must look (it raises the error, or takes what this does not:
+    quotes, blank-only lines, comments after the data, a header that names no column...).
+
+    The same values as the token path: Arrow's float parser rounds correctly, as ``float()`` does, and
+    on the characters allowed here it accepts exactly the tokens :data:`~trajprep.readers.text.NUMBER`
+    does, spaces and tabs around them trimmed as the token path's ``strip()`` (tests/test_spec_fast.py);
+    every check of :func:`_numeric_rows` runs over the parsed columns.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    fmt = spec.format
+    start = _data_start(data, fmt.comment, fmt.header)
+    if start is None:
+        return None
+    offset, first_line, head = start
+    # the body data[offset:] is read in place (offsets, a buffer slice): a copy of a large file costs
+    # as much as the checks
+    if data.find(b"\r", offset) != -1:
+        # CRLF line ends, as decode_text reads them; a lone CR (refused there) stays and fails the check below
+        body = data[offset:]
+        if body.count(b"\r") != body.count(b"\r\n"):
+            return None
+        data, offset = body.replace(b"\r\n", b"\n"), 0
+        del body
+    if not _plain_numbers(data, offset, delimiter) or (fmt.comment is not None and data.find(fmt.comment.encode(), offset) != -1):
+        return None
+    first_end = data.find(b"\n", offset)
+    ncols = data.count(delimiter.encode(), offset, len(data) if first_end == -1 else first_end) + 1
+    named = spec.columns.named()
+    if fmt.header:
+        names = [c.strip() for c in next(csv.reader([head], delimiter=delimiter))]
+        if len(names) != ncols or any(name not in names for name in named.values()):
+            return None
+        index = {role: names.index(name) for role, name in named.items()}
+    else:
+        index = {role: int(pos) - 1 for role, pos in named.items()}
+        if any(col >= ncols for col in index.values()):
+            return None
+    clock_role = "frame" if "frame" in index else "time"
+    roles = (clock_role, "agent", "x", "y")
+    used = sorted(set(index[r] for r in roles))
+    try:
+        table = pacsv.read_csv(
+            pa.py_buffer(data).slice(offset),
+            read_options=pacsv.ReadOptions(use_threads=False, column_names=[f"c{i}" for i in range(ncols)]),
+            parse_options=pacsv.ParseOptions(delimiter=delimiter, quote_char=False, double_quote=False, escape_char=False,
+                                             newlines_in_values=False, ignore_empty_lines=True),
+            convert_options=pacsv.ConvertOptions(include_columns=[f"c{i}" for i in used], column_types={f"c{i}": pa.float64() for i in used},
+                                                 null_values=[], strings_can_be_null=False, quoted_strings_can_be_null=False),
+        )
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None  # a row of another width, a token that is no number...: the token path names it
+    n = table.num_rows
+    body_lines = data.count(b"\n", offset) + (0 if data.endswith(b"\n") else 1)
+    if n == 0:
+        return None
+    if n == body_lines:  # no empty line: each line a row (the common case, no per-byte pass)
+        lines = np.arange(first_line, first_line + n, dtype=np.int64)
+    else:
+        # the 1-based line of each row: Arrow skips empty lines (a line of spaces is a row, refused above)
+        size = len(data) - offset
+        newlines = np.flatnonzero(np.frombuffer(data, dtype=np.uint8, offset=offset) == 10)
+        ends = np.append(newlines, size) if not data.endswith(b"\n") else newlines
+        starts = np.concatenate(([0], newlines[: len(ends) - 1] + 1))
+        lines = (np.flatnonzero(ends > starts) + first_line).astype(np.int64)
+        if len(lines) != n:
+            return None
+    del data
+    columns = {}
+    for role in roles:
+        column = table.column(f"c{index[role]}")
+        if column.null_count:
+            return None
+        columns[role] = _float_column(column)
+    del table
+    clock, agents, x, y = (columns[r] for r in roles)
+    if not (np.isfinite(clock).all() and np.isfinite(agents).all()):
+        return None
+    if ((x > max_abs) | (x < -max_abs) | (y > max_abs) | (y < -max_abs)).any() or not (np.isfinite(x).all() and np.isfinite(y).all()):
+        return None
+    for column in (clock, agents) if clock_role == "frame" else (agents,):
+        if (column != np.round(column)).any() or (np.abs(column) > 2**53).any():
+            return None
+    if (clock < 0).any() or (clock_role == "frame" and (clock > MAX_FRAME).any()):
+        return None
+    clock = clock.astype(np.int64) if clock_role == "frame" else clock
+    return RawRows(clock, agents.astype(np.int64), np.column_stack([x, y]), lines, None, None)
+
+
+def _float_column(column: Any) -> np.ndarray:
+    """A null-free float64 Arrow column as one writable numpy array (as the token path's arrays are),
+    copied from its buffers: ``Array.to_numpy`` would import pandas, a second of a CLI run."""
+    out = np.empty(len(column), dtype=np.float64)
+    pos = 0
+    for chunk in column.chunks:
+        n = len(chunk)
+        out[pos : pos + n] = np.frombuffer(chunk.buffers()[1], dtype=np.float64, count=n, offset=chunk.offset * 8)
+        pos += n
+    return out
 
 
 def _numeric_rows(spec: DatasetSpec, path: Path, cells: np.ndarray, index: dict[str, int], lines: np.ndarray, max_abs: float) -> RawRows:
@@ -294,29 +474,34 @@ READ_FORMAT = {"text": read_delimited, "parquet": read_parquet_rows, "ndjson": r
 # ---------------------------------------------------------------- resampling
 
 
-def _native_step(frames: np.ndarray, agents: np.ndarray, given: int | None) -> int:
-    """Native frames between samples: the spec's ``frame_step``, else the gcd of each track's steps."""
+def _native_step(frames: np.ndarray, agents: np.ndarray, given: int | None, order: np.ndarray | None = None) -> int:
+    """Native frames between samples: the spec's ``frame_step``, else the gcd of each track's steps
+    (``order``: the rows' (agent, frame) order, if the caller has it)."""
     if given is not None:
         return given
-    order = np.lexsort((frames, agents))
+    order = np.lexsort((frames, agents)) if order is None else order
     f, a = frames[order], agents[order]
     steps = (f[1:] - f[:-1])[a[1:] == a[:-1]]
     steps = steps[steps > 0]
     return int(np.gcd.reduce(steps)) if steps.size else 1
 
 
-def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_path: str, key: str) -> tuple[dict[str, np.ndarray], dict[str, Any], float, int]:
+def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_path: str, key: str,
+                   order: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any], float, int]:
     """``rows`` on the 0.4 s grid: (arrays frames/times/agents/xy/lines/generated/classes, the record
-    of what was done, native fps, frame step)."""
+    of what was done, native fps, frame step). ``order``: the rows' (agent, clock) order when the caller
+    has it (``np.lexsort((lines, agents))`` of rows that passed :func:`check_track_order`: the same
+    permutation), so that it is not sorted again."""
+    given_order = order
     clock, agents, xy, lines, classes = rows.clock, rows.agents, rows.xy, rows.lines, rows.classes
     fps = s.frame_rate
     if clock_is_frame:
-        step = _native_step(clock, agents, s.frame_step)
+        step = _native_step(clock, agents, s.frame_step, given_order)
         native_s = step / fps
     else:
         fps = fps or 1.0 / STEP_S
         step = 1
-        order = np.lexsort((clock, agents))
+        order = np.lexsort((clock, agents)) if given_order is None else given_order
         diffs = np.diff(clock[order])[agents[order][1:] == agents[order][:-1]]
         diffs = diffs[diffs > 0]
         native_s = float(diffs.min()) if diffs.size else STEP_S
@@ -351,7 +536,7 @@ def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_p
         generated = generated[keep]
         frame_step = k
     else:
-        order = np.lexsort((clock, agents))  # resample_tracks takes each track's rows in time order
+        order = np.lexsort((clock, agents)) if given_order is None else given_order  # resample_tracks takes each track's rows in time order
         clock, agents, xy, lines = clock[order], agents[order], xy[order], lines[order]
         classes = None if classes is None else classes[order]
         grid_frames = STEP_S * fps
@@ -381,6 +566,19 @@ def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_p
 
 
 # ---------------------------------------------------------------- the reader
+
+
+def _track_order(frames: np.ndarray, agents: np.ndarray, known: np.ndarray | None = None) -> np.ndarray | None:
+    """The permutation putting rows in (agent, frame) order (``known``: it, if the caller has it), or
+    None when they are in it already (the resampled rows of ``linear`` are; a file in frame order is not)."""
+    if len(frames) < 2:
+        return None
+    if known is not None:
+        return None if np.array_equal(known, np.arange(len(known))) else known
+    a0, a1, f0, f1 = agents[:-1], agents[1:], frames[:-1], frames[1:]
+    if ((a1 > a0) | ((a1 == a0) & (f1 > f0))).all():
+        return None
+    return np.lexsort((frames, agents))
 
 
 @dataclass(frozen=True)
@@ -512,16 +710,23 @@ class SpecReader(Reader):
     def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks]]:
         spec, bound = self.spec, self.options.max_abs_coordinate
         clock_is_frame = spec.columns.frame is not None
-        for sf in self.scene_files(data_root):
+        scene_files = self.scene_files(data_root)
+        last_use = {sf.path: i for i, sf in enumerate(scene_files)}
+        for i, sf in enumerate(scene_files):
             key = f"files[{sf.files.index}]"
             s, group, h_file, image = self._scene_paths(data_root, sf)
             rows = self._read_rows(sf.path)
+            if last_use[sf.path] == i:  # its last scene: the parsed file is not held while the store is written
+                del self._rows[sf.path]
             if spec.columns.scene is not None:
                 rows = rows.take(rows.scenes == sf.scene)
             if rows.clock.size == 0:
                 raise InputFormatError(sf.path, None, sf.scene, "no rows left for this scene (after keep_classes / missing positions)")
-            check_track_order(sf.path, rows.clock, rows.agents, rows.lines)
-            out, resampling, fps, frame_step = resample_scene(rows, s, clock_is_frame, spec.path, key)
+            # one sort of the rows by (agent, line): the order check, the native step, the resampling
+            # and the store's row order all use it (on rows that pass the check, it is (agent, clock))
+            by_agent = np.lexsort((rows.lines, rows.agents))
+            check_track_order(sf.path, rows.clock, rows.agents, rows.lines, by_agent)
+            out, resampling, fps, frame_step = resample_scene(rows, s, clock_is_frame, spec.path, key, by_agent)
             h_world = self._homography(data_root, s, sf.scene, group or sf.scene, key)
             axes = s.axis_matrix()
             raw = out["xy"]
@@ -559,8 +764,15 @@ class SpecReader(Reader):
                 metadata["caption"] = {"text": caption[0], "key": caption[1]}
             record = SceneRecord(sf.scene, sf.files.subset, sf.path, fps, frame_step, "px" if s.units == "px" else "m", h_store,
                                  image_path=image, image_group=group, image_wh=wh, metadata=metadata)
+            # the store's row order, on these arrays: write_store's sort then finds the rows in order
+            # and copies no table (every check above has named its first bad row in file order)
+            order = _track_order(out["frames"], out["agents"], by_agent if resampling["method"] == "none" else None)
+            if order is not None:
+                out = {name: None if a is None else a[order] for name, a in out.items()}
+                metres, pixels = metres[order], None if pixels is None else pixels[order]
             agent_class = "pedestrian" if out["classes"] is None else out["classes"]
             yield record, TimedTracks(out["frames"], out["agents"], metres, pixels, out["lines"], agent_class, out["generated"], times=out["times"])
+            del rows, out, metres, pixels
 
     def recorded_options(self) -> dict[str, object]:
         """The spec (path, sha256, parsed TOML) and the shared bounds: a changed spec re-ingests this dataset."""
