@@ -76,31 +76,59 @@ def train(
 
 
 @tokenizer.command("report")
-@click.option("--tokenizer", "tokenizer_dir", required=True, type=click.Path(file_okay=False), help="Directory holding tokenizer.json.")
-@click.option("--eval-file", required=True, type=click.Path(dir_okay=False), help="Corpus file to measure on.")
+@click.option("--tokenizer", "tokenizer_dirs", required=True, multiple=True, type=click.Path(file_okay=False),
+              help="Hugging Face tokenizer directory (trajprep's, or any base model's); repeat to compare several.")
+@click.option("--corpus", type=click.Path(file_okay=False), default=None, help="Corpus directory (`trajprep export --out`): measure on a fold's file.")
+@click.option("--fold", default=None, help="With --corpus: the fold whose file to read, e.g. eth.")
+@click.option("--phase", default="test", show_default=True, help="With --corpus: the phase.")
+@click.option("--metric", type=click.Choice(METRICS), default="meter", show_default=True, help="With --corpus: metres or pixels.")
+@click.option("--variant", default="multimodal", show_default=True, help="With --corpus: file name postfix after the metric.")
+@click.option("--eval-file", type=click.Path(dir_okay=False), default=None, help="Corpus file to measure on (instead of --corpus/--fold).")
 @click.option("--eval-limit", type=click.IntRange(min=1), default=None, help="Only the first N records.")
-@click.option("--json", "as_json", is_flag=True, help="Print the row as JSON instead of a table.")
-def report(tokenizer_dir: str, eval_file: str, eval_limit: int | None, as_json: bool) -> None:
-    """Measure an existing tokenizer (vocabulary, coverage, tokens per sentence, ROUGE-1 round trip)."""
-    from tokenizers import Tokenizer
+@click.option("--json", "as_json", is_flag=True, help="Print the rows as JSON instead of a table (one object for one tokenizer).")
+def report(
+    tokenizer_dirs: tuple[str, ...], corpus: str | None, fold: str | None, phase: str, metric: str, variant: str,
+    eval_file: str | None, eval_limit: int | None, as_json: bool,
+) -> None:
+    """Measure tokenizers on a corpus file: vocabulary (mixed entries, clarity), coverage, tokens per
+    prompt and answer, tokens per number, tokens mixing digits with punctuation, ROUGE-1 and exact
+    decode round trip. Any directory AutoTokenizer loads (local files only)."""
+    from trajprep.tokenizer.compare import COMPARE_COLUMNS, load_tokenizer_dir, measure_tokenizer, model_name
+    from trajprep.tokenizer.corpus import corpus_file_name, find_corpus_file
+    from trajprep.tokenizer.report import format_table, load_eval_sentences
 
-    from trajprep.tokenizer.report import evaluate_tokenizer, load_eval_sentences
-
-    path = Path(tokenizer_dir) / "tokenizer.json"
-    if not path.is_file():
-        raise MissingInputError(path, "tokenizer.json (train one with `trajprep tokenizer train`)")
-    if not Path(eval_file).is_file():
-        raise MissingInputError(eval_file, "evaluation corpus file")
-    row: dict[str, object] = {"model": Path(tokenizer_dir).name}
-    saved = Path(tokenizer_dir) / REPORT_FILE
-    if saved.is_file():
-        row["model"] = json.loads(saved.read_text(encoding="utf-8")).get("model", row["model"])
-    row.update(evaluate_tokenizer(Tokenizer.from_file(str(path)), *load_eval_sentences(Path(eval_file), eval_limit)))
-    row["evaluation"] = {"file": eval_file, "limit": eval_limit}
-    if as_json:
-        click.echo(json.dumps(row, indent=2))
+    if (eval_file is None) == (corpus is None):
+        raise click.UsageError("give either --corpus DIR --fold F (a fold's file) or --eval-file FILE")
+    if corpus is not None:
+        if not fold:
+            raise click.UsageError("--corpus needs --fold")
+        if not Path(corpus).is_dir():
+            raise MissingInputError(corpus, "corpus directory")
+        name = corpus_file_name(fold, phase, metric, variant)
+        found = find_corpus_file(Path(corpus), name)
+        if found is None:
+            raise MissingInputError(Path(corpus) / name, f"corpus file (or .zst / .gz); export it with `trajprep export ... --folds {fold} --phases {phase}`")
+        source = found
     else:
-        _print_rows([row])
+        source = Path(eval_file)
+        if not source.is_file():
+            raise MissingInputError(eval_file, "evaluation corpus file")
+    sentences = load_eval_sentences(source, eval_limit)
+    rows = []
+    for directory in tokenizer_dirs:
+        row: dict[str, object] = {"model": model_name(Path(directory)), "tokenizer": str(directory)}
+        row.update(measure_tokenizer(load_tokenizer_dir(Path(directory)), *sentences))
+        row["evaluation"] = {"file": str(source), "records": len(sentences[0]), "limit": eval_limit}
+        rows.append(row)
+    if as_json:
+        click.echo(json.dumps(rows[0] if len(rows) == 1 else rows, indent=2))
+        return
+    click.echo(f"measured on {len(sentences[0]):,} records of {source}")
+    click.echo(format_table(rows, COMPARE_COLUMNS))
+    for row in rows:
+        example = row.get("example")
+        if example:
+            click.echo(f"\n{row['model']} ({row['tokenizer_class']}): {example['text']}\n  -> {' | '.join(example['tokens'])}")
 
 
 @tokenizer.command("check")

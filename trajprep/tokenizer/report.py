@@ -15,14 +15,17 @@ Definitions (the paper gives names, not formulas; these are ours):
 
 from __future__ import annotations
 
+import bisect
 from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from tokenizers import Tokenizer
 
 from trajprep.tokenizer.corpus import iter_sentences
 from trajprep.tokenizer.hf import UNK_ID
-from trajprep.tokenizer.pretokenize import mixes_letters_and_digits, mixes_number_and_other
+from trajprep.tokenizer.pretokenize import NUMBER, mixes_letters_and_digits, mixes_number_and_other
 
 TABLE_COLUMNS = (
     ("model", "model", "{}"),
@@ -69,10 +72,14 @@ def vocabulary_stats(tokenizer: Tokenizer) -> dict[str, object]:
     """Size, mixed entries and clarity of the vocabulary (special tokens count in the size only)."""
     vocab = tokenizer.get_vocab(with_added_tokens=True)
     special = {t.content for t in tokenizer.get_added_tokens_decoder().values() if t.special}
-    entries = [token for token in vocab if token not in special]
+    return entry_stats([token for token in vocab if token not in special], len(vocab))
+
+
+def entry_stats(entries: list[str], size: int) -> dict[str, object]:
+    """Mixed entries and clarity of a vocabulary of ``size`` whose non-special entries are ``entries``
+    (as text: sentencepiece pieces with their ``▁``, or the decoded text of other tokenizers' tokens)."""
     mixed = sum(mixes_letters_and_digits(t) for t in entries)
     number_mixed = sum(mixes_number_and_other(t) for t in entries)
-    size = len(vocab)
     return {
         "vocab_size": size,
         "mixed": mixed,
@@ -82,59 +89,119 @@ def vocabulary_stats(tokenizer: Tokenizer) -> dict[str, object]:
     }
 
 
-def _sentence_stats(tokenizer: Tokenizer, sentences: list[str]) -> tuple[float, int, int, float, int]:
-    """(mean tokens, unknown chars, chars, summed ROUGE-1, exact round trips)."""
+# (ids, offsets) of each sentence: character spans of the tokens, or None where the tokenizer gives none
+Encoded = tuple[list[int], list[tuple[int, int]] | None]
+
+
+@dataclass
+class SentenceStats:
+    """What one set of sentences (prompts or answers) gave."""
+
+    sentences: int = 0
+    tokens: int = 0
+    unknown: int = 0            # characters inside an unknown token (None: no offsets to tell)
+    chars: int = 0              # non-space characters
+    rouge: float = 0.0          # summed ROUGE-1 of the round trips
+    exact: int = 0              # sentences decoded to themselves
+    numbers: int = 0            # numbers (-?D+(.D+)?) in the sentences
+    number_tokens: int = 0      # tokens overlapping a number, summed over the numbers
+    mixed_tokens: int = 0       # tokens whose text holds a digit and a character that is not part of a number
+    offsets: bool = True        # every sentence came with offsets
+
+    @property
+    def mean(self) -> float:
+        return self.tokens / self.sentences if self.sentences else 0.0
+
+
+def sentence_stats(
+    sentences: list[str], encode: Callable[[list[str]], list[Encoded]], decode: Callable[[list[list[int]]], list[str]],
+    unk_id: int | None,
+) -> SentenceStats:
+    """Tokens, unknown characters, round trip and number splits of ``sentences``, through any tokenizer's
+    ``encode`` (special tokens left out) and ``decode`` (special tokens skipped)."""
+    stats = SentenceStats(sentences=len(sentences))
     if not sentences:
-        return 0.0, 0, 0, 0.0, 0
-    encodings = tokenizer.encode_batch(sentences, add_special_tokens=False)
-    decoded = tokenizer.decode_batch([e.ids for e in encodings], skip_special_tokens=True)
-    tokens = unknown = chars = exact = 0
-    rouge = 0.0
-    for sentence, encoding, text in zip(sentences, encodings, decoded):
-        tokens += len(encoding.ids)
-        chars += len(sentence) - sentence.count(" ")
-        for token_id, (start, end) in zip(encoding.ids, encoding.offsets):
-            if token_id == UNK_ID:
-                unknown += end - start - sentence.count(" ", start, end)
-        if text == sentence:
-            exact += 1
-            rouge += 1.0
+        return stats
+    encodings = encode(sentences)
+    decoded = decode([ids for ids, _ in encodings])
+    for sentence, (ids, offsets), text in zip(sentences, encodings, decoded):
+        stats.tokens += len(ids)
+        stats.chars += len(sentence) - sentence.count(" ")
+        if offsets is None:
+            stats.offsets = False
         else:
-            rouge += rouge1(sentence, text)
-    return tokens / len(sentences), unknown, chars, rouge, exact
+            if unk_id is not None:
+                for token_id, (start, end) in zip(ids, offsets):
+                    if token_id == unk_id:
+                        stats.unknown += end - start - sentence.count(" ", start, end)
+            _number_splits(sentence, offsets, stats)
+        if text == sentence:
+            stats.exact += 1
+            stats.rouge += 1.0
+        else:
+            stats.rouge += rouge1(sentence, text)
+    return stats
 
 
-def evaluate_tokenizer(tokenizer: Tokenizer, inputs: list[str], outputs: list[str]) -> dict[str, object]:
-    """The report row of ``tokenizer`` on prompts ``inputs`` and answers ``outputs``."""
-    row = vocabulary_stats(tokenizer)
-    in_mean, in_unk, in_chars, in_rouge, in_exact = _sentence_stats(tokenizer, inputs)
-    out_mean, out_unk, out_chars, out_rouge, out_exact = _sentence_stats(tokenizer, outputs)
-    n = len(inputs) + len(outputs)
-    chars = in_chars + out_chars
-    example = outputs[0] if outputs else (inputs[0] if inputs else None)
+def _number_splits(sentence: str, offsets: list[tuple[int, int]], stats: SentenceStats) -> None:
+    """Count the tokens each number of ``sentence`` is cut into, and the tokens that join a digit
+    with a bracket, comma, letter, ... (their text from the offsets, blanks aside)."""
+    spans = [(s, e) for s, e in offsets if e > s]
+    for start, end in spans:
+        if mixes_number_and_other(sentence[start:end].strip()):
+            stats.mixed_tokens += 1
+    starts = [s for s, _ in spans]  # tokens come in text order
+    for match in NUMBER.finditer(sentence):
+        a, b = match.span()
+        stats.numbers += 1
+        i = max(bisect.bisect_right(starts, a) - 1, 0)
+        while i < len(spans) and spans[i][0] < b:
+            stats.number_tokens += spans[i][1] > a
+            i += 1
+
+
+def _row(vocab: dict[str, object], inputs: SentenceStats, outputs: SentenceStats, example: dict | None) -> dict[str, object]:
+    n = inputs.sentences + outputs.sentences
+    chars = inputs.chars + outputs.chars
+    known_offsets = inputs.offsets and outputs.offsets
+    row = dict(vocab)
     row.update(
         {
-            "example": None if example is None else {
-                "text": example, "tokens": tokenizer.encode(example, add_special_tokens=False).tokens,
-            },
+            "example": example,
             "sentences": n,
-            "coverage": round(100.0 * (1 - (in_unk + out_unk) / chars), 4) if chars else None,
-            "input_tokens": round(in_mean, 3) if inputs else None,
-            "output_tokens": round(out_mean, 3) if outputs else None,
-            "rouge1": round((in_rouge + out_rouge) / n, 6) if n else None,
-            "exact_decode": round(100.0 * (in_exact + out_exact) / n, 4) if n else None,
+            "coverage": round(100.0 * (1 - (inputs.unknown + outputs.unknown) / chars), 4) if chars and known_offsets else None,
+            "input_tokens": round(inputs.mean, 3) if inputs.sentences else None,
+            "output_tokens": round(outputs.mean, 3) if outputs.sentences else None,
+            "rouge1": round((inputs.rouge + outputs.rouge) / n, 6) if n else None,
+            "exact_decode": round(100.0 * (inputs.exact + outputs.exact) / n, 4) if n else None,
         }
     )
     return row
 
 
-def format_table(rows: list[dict[str, object]]) -> str:
+def evaluate_tokenizer(tokenizer: Tokenizer, inputs: list[str], outputs: list[str]) -> dict[str, object]:
+    """The report row of ``tokenizer`` on prompts ``inputs`` and answers ``outputs`` (the row
+    ``tokenizer train`` saves in ``tokenizer_report.json``)."""
+
+    def encode(batch: list[str]) -> list[Encoded]:
+        return [(e.ids, e.offsets) for e in tokenizer.encode_batch(batch, add_special_tokens=False)]
+
+    def decode(ids: list[list[int]]) -> list[str]:
+        return tokenizer.decode_batch(ids, skip_special_tokens=True)
+
+    example = outputs[0] if outputs else (inputs[0] if inputs else None)
+    shown = None if example is None else {"text": example, "tokens": tokenizer.encode(example, add_special_tokens=False).tokens}
+    return _row(vocabulary_stats(tokenizer), sentence_stats(inputs, encode, decode, UNK_ID),
+                sentence_stats(outputs, encode, decode, UNK_ID), shown)
+
+
+def format_table(rows: list[dict[str, object]], columns: tuple[tuple[str, str, str], ...] = TABLE_COLUMNS) -> str:
     """The report rows as a fixed-width text table (missing values as ``-``)."""
-    header = [title for _, title, _ in TABLE_COLUMNS]
+    header = [title for _, title, _ in columns]
     body = []
     for row in rows:
         cells = []
-        for key, _, fmt in TABLE_COLUMNS:
+        for key, _, fmt in columns:
             value = row.get(key)
             cells.append("-" if value is None else fmt.format(value))
         body.append(cells)
