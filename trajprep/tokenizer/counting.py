@@ -5,8 +5,11 @@ and never look at sentences again, so training on the table (``input_format=tsv`
 that training on the whole text gives, with memory bounded by the number of *distinct* pieces
 (~10^5) instead of the corpus (~10 GB).
 
-Speed: ~1.5 G pieces per fold, too many for a Python ``Counter`` (~30 MB/s). :class:`PieceTable`
-counts a block of text with a dozen numpy passes instead: every piece of at most 16 bytes is its
+Speed: ~1.5 G pieces per fold, too many for a Python ``Counter`` (~30 MB/s). :class:`CompiledTable`
+counts a block of the exporter's lines in one compiled pass (:mod:`trajprep.tokenizer._jit`, ~10x the
+numpy counter, so that a cold read of the file, not the counting, sets the time). Where that loop
+is not available (``TRAJPREP_NO_JIT=1``, no llvmlite) or a block is not laid out exactly as the
+exporter writes it, :class:`PieceTable` counts the block with a dozen numpy passes instead: every piece of at most 16 bytes is its
 own exact key (two little-endian 64-bit words, NUL-padded); keys are hashed into a fixed table
 whose slots remember the key that owns them, so ``np.bincount`` over the slots counts every
 piece whose slot it owns; the few others (slot taken by another key, or pieces over 16 bytes) go
@@ -148,6 +151,119 @@ class PieceTable:
         """``(key1, key2, counts, overflow)`` of the occupied slots, compact enough to send between processes."""
         slots = self._owner_slots
         return self._key1[slots], self._key2[slots], self._counts.copy(), dict(self._overflow)
+
+
+class CompiledTable:
+    """Exact piece counts of blocks of the exporter's lines through the compiled loop.
+
+    :meth:`add` counts a whole block or nothing: a block with a line not laid out as
+    :func:`~trajprep.tokenizer.corpus.fast_spans` requires (or holding a backslash, tab, CR or NUL)
+    is left to the numpy/json path, which reports broken lines with their file and line number.
+    """
+
+    def __init__(self, bits: int = 16) -> None:
+        from trajprep.tokenizer import _jit  # compiles on first import (~0.2 s)
+
+        self._jit = _jit
+        self.bits = bits
+        self._table = np.zeros((1 << bits, _jit.SLOT_WORDS), dtype=np.int64)
+        self._arena = np.zeros(1 << 16, dtype=np.uint8)
+        self._state = np.zeros(4, dtype=np.int64)  # used slots, arena bytes, pieces, text bytes
+        self._block = np.zeros(0, dtype=np.uint8)
+        self._spans = np.zeros((0, 4), dtype=np.int64)
+
+    def add(self, chunk: bytes) -> tuple[int, int, int] | None:
+        """``(records, text bytes, pieces)`` of a block of whole lines, or ``None`` (nothing counted)."""
+        if not chunk or any(chunk.find(c) != -1 for c in (b"\\", b"\t", b"\r", b"\0")):
+            return None
+        if not chunk.endswith(b"\n"):
+            chunk += b"\n"
+        n = len(chunk)
+        if self._block.shape[0] < n + self._jit.SLACK:
+            self._block = np.zeros(n + n // 4 + self._jit.SLACK, dtype=np.uint8)
+        self._block[:n] = np.frombuffer(chunk, dtype=np.uint8)
+        # at most one line per 35 bytes (the shortest line of this layout); bytes.count would cost a pass
+        most = n // 35 + 1
+        if self._spans.shape[0] < most:
+            self._spans = np.zeros((most + most // 4, 4), dtype=np.int64)
+        lines = self._jit.find_spans(self._block, n, self._spans)
+        if lines < 0:
+            return None
+        pieces, text_bytes = int(self._state[2]), int(self._state[3])
+        done = 0
+        while True:
+            done = self._jit.count_spans(self._block, self._spans, done, lines, self._table, self.bits, self._arena,
+                                         self._table.shape[0] // 2, self._state)
+            if done == lines:
+                break
+            span = self._spans[done]
+            self._grow(int(span[1] - span[0] + span[3] - span[2]))
+        return lines, int(self._state[3]) - text_bytes, int(self._state[2]) - pieces
+
+    def _grow(self, need: int) -> None:
+        """Room for a line of ``need`` text bytes: at most half the slots used, arena space for its pieces."""
+        while int(self._state[0]) + need > self._table.shape[0] // 2:
+            bits = self.bits + 1
+            table = np.zeros((1 << bits, self._jit.SLOT_WORDS), dtype=np.int64)
+            self._jit.rehash(self._table, table, bits)
+            self._table, self.bits = table, bits
+        while int(self._state[1]) + need > self._arena.shape[0]:
+            self._arena = np.concatenate([self._arena, np.zeros(self._arena.shape[0], dtype=np.uint8)])
+
+    def export(self) -> dict[bytes, int]:
+        """``{piece: count}`` of everything counted."""
+        rows = self._table[self._table[:, 2] != 0]
+        words = np.ascontiguousarray(rows[:, :2]).astype("<i8").view(np.uint8).reshape(-1, 16)
+        out: dict[bytes, int] = {}
+        for i, (length, count) in enumerate(zip(rows[:, 2].tolist(), rows[:, 3].tolist())):
+            if length <= 16:
+                out[words[i, :length].tobytes()] = count
+            else:
+                offset = int(rows[i, 1])
+                out[self._arena[offset:offset + length].tobytes()] = count
+        return out
+
+
+def compiled_available() -> bool:
+    """Whether the compiled counting loop can be used (llvmlite present, ``TRAJPREP_NO_JIT`` unset)."""
+    from trajprep.corpus.kernel import jit_disabled
+
+    if jit_disabled():
+        return False
+    try:
+        from trajprep.tokenizer import _jit  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class _Counters:
+    """A worker's tables: the compiled one for the exporter's blocks (when available), numpy for the rest."""
+
+    def __init__(self, bits: int, compiled: bool) -> None:
+        self.table = PieceTable(bits)
+        self.compiled = CompiledTable() if compiled else None
+
+    def count(self, stats: dict[str, int], chunk: bytes, path: str, line: int) -> None:
+        """Count one block of whole lines (``line``: number of its first line)."""
+        if self.compiled is not None:
+            got = self.compiled.add(chunk)
+            if got is not None:
+                records, text_bytes, pieces = got
+                stats["pieces"] += pieces
+                stats["records"] += records
+                stats["sentences"] += 2 * records
+                stats["text_bytes"] += text_bytes
+                return
+        _count_chunk(self.table, stats, chunk, path, line)
+
+    def export(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[bytes, int]]:
+        key1, key2, counts, overflow = self.table.export()
+        if self.compiled is not None:
+            merged = Counter(overflow)
+            merged.update(self.compiled.export())
+            overflow = dict(merged)
+        return key1, key2, counts, overflow
 
 
 def _unique_keys(key1: np.ndarray, key2: np.ndarray, mixed: np.ndarray, slot: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -326,15 +442,15 @@ def _new_stats() -> dict[str, int]:
     return {"records": 0, "sentences": 0, "text_bytes": 0, "pieces": 0}
 
 
-def _count_tasks(tasks: list[_Range], chunk_bytes: int, progress: object, bits: int) -> tuple[tuple, dict[str, int]]:
+def _count_tasks(tasks: list[_Range], chunk_bytes: int, progress: object, bits: int, compiled: bool) -> tuple[tuple, dict[str, int]]:
     """Count the pieces of every task into one table; ``progress`` (a shared ``Value``) gets on-disk bytes."""
-    table = PieceTable(bits)
+    table = _Counters(bits, compiled)
     stats = _new_stats()
     for task in tasks:
         for chunk, consumed, offset, line in _range_chunks(task, chunk_bytes):
             if chunk:
                 try:
-                    _count_chunk(table, stats, chunk, task.path, line or 1)
+                    table.count(stats, chunk, task.path, line or 1)
                 except InputFormatError as exc:
                     if line is not None or exc.line is None:
                         raise
@@ -358,13 +474,13 @@ def _report_failure(results: object) -> None:
         results.put(("crash", traceback.format_exc(), None))
 
 
-def _stream_worker(blocks: object, results: object, failed: object, chunk_bytes: int, bits: int) -> None:
+def _stream_worker(blocks: object, results: object, failed: object, chunk_bytes: int, bits: int, compiled: bool) -> None:
     """Process entry point for a compressed file: count the blocks the parent decompresses.
 
     Blocks are ``(path, whole lines, first line number)``; ``None`` ends the stream. After a
     failure the worker keeps taking blocks (and drops them) so the parent never blocks on a full queue.
     """
-    table = PieceTable(bits)
+    table = _Counters(bits, compiled)
     stats = _new_stats()
     broken = False
     while True:
@@ -380,7 +496,7 @@ def _stream_worker(blocks: object, results: object, failed: object, chunk_bytes:
                 end = block.find(b"\n", min(len(block), pos + chunk_bytes) - 1)
                 end = len(block) if end == -1 else end + 1
                 sub = block[pos:end]
-                _count_chunk(table, stats, sub, path, line)
+                table.count(stats, sub, path, line)
                 line += sub.count(b"\n")
                 pos = end
         except BaseException:  # noqa: BLE001 - reported to the parent
@@ -391,10 +507,10 @@ def _stream_worker(blocks: object, results: object, failed: object, chunk_bytes:
         results.put(("ok", table.export(), stats))
 
 
-def _worker(tasks: list[_Range], chunk_bytes: int, bits: int, progress: object, results: object) -> None:
+def _worker(tasks: list[_Range], chunk_bytes: int, bits: int, compiled: bool, progress: object, results: object) -> None:
     """Process entry point: count ``tasks`` and put ``("ok", export, stats)`` or an error on ``results``."""
     try:
-        export, stats = _count_tasks(tasks, chunk_bytes, progress, bits)
+        export, stats = _count_tasks(tasks, chunk_bytes, progress, bits, compiled)
         results.put(("ok", export, stats))
     except BaseException:  # noqa: BLE001 - reported to the parent, which raises
         _report_failure(results)
@@ -415,12 +531,18 @@ def count_pieces(
     chunk_bytes: int = CHUNK_BYTES,
     split_bytes: int = SPLIT_BYTES,
     bits: int = 21,
+    compiled: bool | None = None,
 ) -> PieceCounts:
     """Frequencies of the whitespace-delimited pieces of every ``observation`` and ``forecast`` in
     ``paths``, counted in parallel over byte ranges (one worker in-process when ``workers == 1``).
     ``progress``: True for :mod:`trajprep.progress`'s default (a bar on a terminal, else lines), or
-    one of its modes."""
+    one of its modes. ``compiled``: count the exporter's blocks with the compiled loop (default:
+    when it is available); the counts are the same either way."""
     started = time.perf_counter()
+    if compiled is None:
+        compiled = compiled_available()
+    if compiled:
+        from trajprep.tokenizer import _jit  # noqa: F401 - compiled once here, before the workers fork
     paths = [Path(p) for p in paths]
     files = [str(p) for p in paths]
     workers = workers or default_workers()
@@ -445,11 +567,11 @@ def count_pieces(
         exports, stats = [], []
         try:
             for path in compressed:
-                e, st = _run_stream(path, workers, chunk_bytes, bits, bar)
+                e, st = _run_stream(path, workers, chunk_bytes, bits, compiled, bar)
                 exports += e
                 stats += st
             if plain_lists:
-                e, st = _run_workers(plain_lists, chunk_bytes, bits, lambda: None, bar)
+                e, st = _run_workers(plain_lists, chunk_bytes, bits, compiled, lambda: None, bar)
                 exports += e
                 stats += st
         finally:
@@ -459,14 +581,14 @@ def count_pieces(
         bar = make_bar()
         local = _LocalProgress()
         try:
-            export, stat = _count_tasks(task_lists[0] if task_lists else [], chunk_bytes, local, bits)
+            export, stat = _count_tasks(task_lists[0] if task_lists else [], chunk_bytes, local, bits, compiled)
         finally:
             if bar is not None:
                 bar.update(local.value)
                 bar.close()
         exports, stats = [export], [stat]
     else:
-        exports, stats = _run_workers(task_lists, chunk_bytes, bits, make_bar)
+        exports, stats = _run_workers(task_lists, chunk_bytes, bits, compiled, make_bar)
     counts = merge_exports(exports, files)
     return PieceCounts(
         counts=counts,
@@ -523,14 +645,14 @@ def _collect(processes: list, results: object, poll: Callable[[], None]) -> tupl
 
 
 def _run_workers(
-    task_lists: list[list[_Range]], chunk_bytes: int, bits: int,
+    task_lists: list[list[_Range]], chunk_bytes: int, bits: int, compiled: bool,
     make_bar: Callable[[], object | None], bar: object | None = None,
 ) -> tuple[list, list]:
     """One process per task list; progress from a shared counter of on-disk bytes."""
     context = _context()
     progress = context.Value("q", 0)
     results = context.Queue()
-    processes = [context.Process(target=_worker, args=(tasks, chunk_bytes, bits, progress, results), daemon=True) for tasks in task_lists]
+    processes = [context.Process(target=_worker, args=(tasks, chunk_bytes, bits, compiled, progress, results), daemon=True) for tasks in task_lists]
     for process in processes:
         process.start()
     own_bar = bar is None
@@ -552,13 +674,13 @@ def _run_workers(
             bar.close()
 
 
-def _run_stream(path: Path, workers: int, chunk_bytes: int, bits: int, bar: object | None) -> tuple[list, list]:
+def _run_stream(path: Path, workers: int, chunk_bytes: int, bits: int, compiled: bool, bar: object | None) -> tuple[list, list]:
     """Decompress ``path`` here and fan its blocks out to ``workers`` counting processes."""
     context = _context()
     blocks = context.Queue(maxsize=2 * workers)  # bounds the blocks in flight (memory)
     results = context.Queue()
     failed = context.Event()
-    processes = [context.Process(target=_stream_worker, args=(blocks, results, failed, chunk_bytes, bits), daemon=True) for _ in range(workers)]
+    processes = [context.Process(target=_stream_worker, args=(blocks, results, failed, chunk_bytes, bits, compiled), daemon=True) for _ in range(workers)]
     for process in processes:
         process.start()
 
