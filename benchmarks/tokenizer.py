@@ -7,6 +7,17 @@ CORPUS_DIR must hold the fold's training file, as written by
 --variants meter-multimodal` (~6.1 M records, ~10.8 GB for eth); without it the benchmark says so
 and exits with status 1: it never measures a stand-in silently.
 
+Issue #30 goal 4 (the tokenizer at disk speed), on the same file:
+
+    python benchmarks/tokenizer.py cold --corpus CORPUS_DIR [--fold eth] [--reference DIR] [--repeat 2]
+
+drops the training file from the page cache (posix_fadvise DONTNEED: the state an `O_DIRECT` export
+leaves it in), times one cold `dd` read of it, drops it again and times the whole `trajprep tokenizer
+train` process (a subprocess, as a user runs it), each with the load average before and after; then
+checks `tokenizer.json` and `spiece.model` byte for byte against `--reference` (a directory trained
+earlier, e.g. with TRAJPREP_NO_JIT=1: the numpy counter) and prints train / dd. Needs root or the
+file's owner for the cache drop to take effect.
+
 For a measurement before the real corpus exists, `synth` writes a clearly *synthetic* corpus: the
 golden train-mini records (../shared/golden/train-mini, 9,225 lines) replicated with every decimal
 number perturbed (v -> v * scale + shift, re-printed with 2 decimals; one scale/shift per variant):
@@ -19,7 +30,10 @@ number perturbed (v -> v * scale + shift, re-printed with 2 decimals; one scale/
 from __future__ import annotations
 
 import argparse
+import filecmp
 import gzip
+import os
+import subprocess
 import json
 import random
 import re
@@ -76,6 +90,68 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def load() -> str:
+    """The 1/5/15-minute load averages (other sessions share the cores: report them with every figure)."""
+    return "load %.2f %.2f %.2f" % os.getloadavg()
+
+
+def drop_cache(path: Path) -> None:
+    """Evict ``path``'s pages from the page cache (clean pages only: sync first)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
+    finally:
+        os.close(fd)
+
+
+def timed(command: list[str], env: dict[str, str] | None = None) -> tuple[float, float, str, str]:
+    """(wall seconds, CPU seconds of the child, load before, load after) of one process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    load_before = load()
+    started = time.perf_counter()
+    subprocess.run(command, check=True, env=env, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu, load_before, load()
+
+
+def cold(args: argparse.Namespace) -> int:
+    corpus = Path(args.corpus)
+    name = corpus_file_name(args.fold, "train", args.metric, "multimodal")
+    path = corpus / name
+    if not path.is_file():
+        print(f"benchmark: no plain training file {path} (export it first; see the module docstring)", file=sys.stderr)
+        return 1
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    size = path.stat().st_size
+    print(f"file      {path} ({size / 1e9:.2f} GB), {os.cpu_count()} cores")
+    ratios = []
+    for attempt in range(args.repeat):
+        drop_cache(path)
+        dd_wall, dd_cpu, dd_l0, dd_l1 = timed(["dd", f"if={path}", "of=/dev/null", "bs=1M", "status=none"])
+        drop_cache(path)
+        with tempfile.TemporaryDirectory(prefix="tokbench-", dir=args.tmp) as tmp:
+            out = Path(tmp) / "bpe"
+            command = [sys.executable, "-m", "trajprep", "tokenizer", "train", "--corpus", str(corpus), "--fold", args.fold,
+                       "--metric", args.metric, "--out", str(out), "--quiet"]
+            wall, cpu, l0, l1 = timed(command, env)
+            same = None
+            if args.reference:
+                same = all(filecmp.cmp(out / f, Path(args.reference) / f, shallow=False) for f in ("tokenizer.json", "spiece.model"))
+        ratio = wall / dd_wall
+        ratios.append(ratio)
+        print(f"run {attempt + 1}: dd cold {dd_wall:.2f} s ({size / dd_wall / 1e9:.2f} GB/s; {dd_l0} -> {dd_l1})")
+        print(f"       tokenizer train cold {wall:.2f} s, {cpu:.1f} CPU-s ({l0} -> {l1})")
+        print(f"       train / dd = {ratio:.2f} (goal <= 2.5)"
+              + ("" if same is None else f"; tokenizer.json and spiece.model {'IDENTICAL to' if same else 'DIFFER from'} {args.reference}"))
+        if same is False:
+            return 1
+    print(f"best train / dd {min(ratios):.2f}, worst {max(ratios):.2f}")
+    return 0
+
+
 def synth(args: argparse.Namespace) -> int:
     golden = Path(args.golden) / "hotel-train-8-12-meter-multimodal.json.gz"
     base = gzip.open(golden).read().split(b"\n")[:-1]
@@ -129,6 +205,13 @@ def main() -> int:
     p_run.add_argument("--metric", default="meter", choices=["meter", "pixel"])
     p_run.add_argument("--vocab-size", type=int, default=1224)
     p_run.add_argument("--workers", type=int, default=None)
+    p_cold = sub.add_parser("cold", help="issue #30 goal 4: cold `tokenizer train` against one cold dd read of its file")
+    p_cold.add_argument("--corpus", required=True)
+    p_cold.add_argument("--fold", default="eth")
+    p_cold.add_argument("--metric", default="meter", choices=["meter", "pixel"])
+    p_cold.add_argument("--reference", default=None, help="tokenizer directory whose tokenizer.json and spiece.model must match byte for byte")
+    p_cold.add_argument("--repeat", type=int, default=1)
+    p_cold.add_argument("--tmp", default=None, help="where the trained tokenizer goes (a temporary directory)")
     p_syn = sub.add_parser("synth", help="write a SYNTHETIC corpus from the golden train-mini records")
     p_syn.add_argument("--out", required=True)
     p_syn.add_argument("--fold", default="eth")
@@ -137,7 +220,7 @@ def main() -> int:
     p_syn.add_argument("--seed", type=int, default=0)
     p_syn.add_argument("--golden", default=str(REPO.parent / "shared" / "golden" / "train-mini"))
     args = parser.parse_args()
-    return run(args) if args.cmd == "run" else synth(args)
+    return {"run": run, "cold": cold, "synth": synth}[args.cmd](args)
 
 
 if __name__ == "__main__":

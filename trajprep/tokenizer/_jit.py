@@ -258,8 +258,8 @@ no:
   ret i1 false
 }
 
-; Count one piece buf[s, s+len) into the table. state: [used slots, arena bytes used, pieces].
-define internal void @count_piece(ptr %buf, i64 %s, i64 %len, ptr %table, i64 %bits, ptr %arena, ptr %state) alwaysinline {
+; Count one piece buf[s, s+len) into the table. state: [used slots, arena bytes used, pieces, text bytes].
+define internal void @count_piece(ptr noalias %buf, i64 %s, i64 %len, ptr noalias %table, i64 %bits, ptr noalias %arena, ptr noalias %state) alwaysinline {
 entry:
   %w1r = call i64 @load64(ptr %buf, i64 %s)
   %m1 = call i64 @mask(i64 %len)
@@ -363,41 +363,26 @@ insert_long:
   br label %out
 
 out:
-  %pp = getelementptr i64, ptr %state, i64 2
-  %pc = load i64, ptr %pp
-  %pc1 = add i64 %pc, 1
-  store i64 %pc1, ptr %pp
   ret void
 }
 
 declare void @llvm.memcpy.p0.p0.i64(ptr, ptr, i64, i1)
 
-; The space-delimited pieces of buf[s, e) (empty ones skipped).
-define internal void @count_span(ptr %buf, i64 %s, i64 %e, ptr %table, i64 %bits, ptr %arena, ptr %state) alwaysinline {
+; The space-delimited pieces of buf[s, e) (empty ones skipped); returns how many were counted.
+define internal i64 @count_span(ptr noalias %buf, i64 %s, i64 %e, ptr noalias %table, i64 %bits, ptr noalias %arena, ptr noalias %state) alwaysinline {
 entry:
-  br label %skip
+  br label %next
 
-skip:
-  %i = phi i64 [ %s, %entry ], [ %i1, %space ], [ %end, %counted ]
+next:
+  ; i: where a piece may start (the byte after a space); a space right there is an empty piece
+  %i = phi i64 [ %s, %entry ], [ %after, %step ]
+  %np = phi i64 [ 0, %entry ], [ %np1, %step ]
   %inside = icmp slt i64 %i, %e
-  br i1 %inside, label %look, label %out
-
-look:
-  %p = getelementptr i8, ptr %buf, i64 %i
-  %b = load i8, ptr %p
-  %sp = icmp eq i8 %b, 32
-  br i1 %sp, label %space, label %piece
-
-space:
-  %i1 = add i64 %i, 1
-  br label %skip
-
-piece:
-  br label %find
+  br i1 %inside, label %find, label %out
 
 find:
   ; eight bytes at a time: the lowest byte of w equal to a space (exact for the first one)
-  %j = phi i64 [ %i, %piece ], [ %j8, %word_more ]
+  %j = phi i64 [ %i, %next ], [ %j8, %word_more ]
   %w = call i64 @load64(ptr %buf, i64 %j)
   %x = xor i64 %w, 2314885530818453536
   %xm = sub i64 %x, 72340172838076673
@@ -421,25 +406,35 @@ hit:
   %found = add i64 %j, %byte
   %beyond = icmp sgt i64 %found, %e
   %fend = select i1 %beyond, i64 %e, i64 %found
-  br label %counted
+  br label %ended
 
 at_end:
-  br label %counted
+  br label %ended
 
-counted:
+ended:
   %end = phi i64 [ %fend, %hit ], [ %e, %at_end ]
   %len = sub i64 %end, %i
+  %empty = icmp eq i64 %len, 0
+  br i1 %empty, label %step, label %count
+
+count:
   call void @count_piece(ptr %buf, i64 %i, i64 %len, ptr %table, i64 %bits, ptr %arena, ptr %state)
-  br label %skip
+  br label %step
+
+step:
+  %got = phi i64 [ 0, %ended ], [ 1, %count ]
+  %np1 = add i64 %np, %got
+  %after = add i64 %end, 1
+  br label %next
 
 out:
-  ret void
+  ret i64 %np
 }
 
 ; count_spans(buf, spans, first, lines, table, bits, arena, arena_cap, max_used, state) -> next line
 ; Stops before a line that could overfill the table (more than max_used slots) or the arena.
-define i64 @count_spans(ptr %buf, ptr %spans, i64 %first, i64 %lines, ptr %table, i64 %bits,
-                        ptr %arena, i64 %arena_cap, i64 %max_used, ptr %state) {
+define i64 @count_spans(ptr noalias %buf, ptr noalias %spans, i64 %first, i64 %lines, ptr noalias %table, i64 %bits,
+                        ptr noalias %arena, i64 %arena_cap, i64 %max_used, ptr noalias %state) {
 entry:
   br label %line
 
@@ -473,8 +468,13 @@ fits:
   br i1 %over, label %done, label %body
 
 body:
-  call void @count_span(ptr %buf, i64 %ps, i64 %pe, ptr %table, i64 %bits, ptr %arena, ptr %state)
-  call void @count_span(ptr %buf, i64 %as, i64 %ae, ptr %table, i64 %bits, ptr %arena, ptr %state)
+  %n1 = call i64 @count_span(ptr %buf, i64 %ps, i64 %pe, ptr %table, i64 %bits, ptr %arena, ptr %state)
+  %n2 = call i64 @count_span(ptr %buf, i64 %as, i64 %ae, ptr %table, i64 %bits, ptr %arena, ptr %state)
+  %pcp = getelementptr i64, ptr %state, i64 2
+  %pc = load i64, ptr %pcp
+  %pc1 = add i64 %pc, %n1
+  %pc2 = add i64 %pc1, %n2
+  store i64 %pc2, ptr %pcp
   %tp = getelementptr i64, ptr %state, i64 3
   %tb = load i64, ptr %tp
   %tb1 = add i64 %tb, %need
@@ -601,3 +601,19 @@ def rehash(old: np.ndarray, new: np.ndarray, new_bits: int) -> None:
     if new.shape != (1 << new_bits, SLOT_WORDS) or new.dtype != np.int64 or old.dtype != np.int64:
         raise ValueError("rehash: tables of the wrong shape")
     _REHASH_FN(old.ctypes.data, old.shape[0], new.ctypes.data, new_bits)
+
+
+_LIBC = ctypes.CDLL(None)
+_LIBC.memchr.restype = ctypes.c_void_p
+_LIBC.memchr.argtypes = (ctypes.c_void_p, ctypes.c_int, ctypes.c_size_t)
+_LIBC.memrchr.restype = ctypes.c_void_p
+_LIBC.memrchr.argtypes = (ctypes.c_void_p, ctypes.c_int, ctypes.c_size_t)
+
+
+def find_byte(block: np.ndarray, start: int, stop: int, byte: int, last: bool = False) -> int:
+    """Index of the first (``last``: the last) ``byte`` in ``block[start:stop]``, or -1 (libc's memchr/memrchr)."""
+    if stop <= start:
+        return -1
+    base = block.ctypes.data
+    hit = (_LIBC.memrchr if last else _LIBC.memchr)(base + start, byte, stop - start)
+    return -1 if hit is None else int(hit - base)

@@ -176,23 +176,34 @@ class CompiledTable:
         """``(records, text bytes, pieces)`` of a block of whole lines, or ``None`` (nothing counted)."""
         if not chunk or any(chunk.find(c) != -1 for c in (b"\\", b"\t", b"\r", b"\0")):
             return None
-        if not chunk.endswith(b"\n"):
-            chunk += b"\n"
         n = len(chunk)
-        if self._block.shape[0] < n + self._jit.SLACK:
-            self._block = np.zeros(n + n // 4 + self._jit.SLACK, dtype=np.uint8)
+        if self._block.shape[0] < n + 1 + self._jit.SLACK:
+            self._block = np.zeros(n + n // 4 + 1 + self._jit.SLACK, dtype=np.uint8)
         self._block[:n] = np.frombuffer(chunk, dtype=np.uint8)
+        return self.add_block(self._block, n, checked=True)
+
+    def add_block(self, block: np.ndarray, n: int, checked: bool = False) -> tuple[int, int, int] | None:
+        """As :meth:`add` for the lines in ``block[:n]`` (uint8; at least ``SLACK`` + 1 more bytes
+        that may be written: a last line without its newline gets one, as :func:`chunk_text` adds)."""
+        if n == 0:
+            return None
+        find = self._jit.find_byte
+        if not checked and any(find(block, 0, n, c) != -1 for c in (92, 9, 13, 0)):  # \\ \t \r NUL
+            return None
+        if block[n - 1] != 10:
+            block[n] = 10
+            n += 1
         # at most one line per 35 bytes (the shortest line of this layout); bytes.count would cost a pass
         most = n // 35 + 1
         if self._spans.shape[0] < most:
             self._spans = np.zeros((most + most // 4, 4), dtype=np.int64)
-        lines = self._jit.find_spans(self._block, n, self._spans)
+        lines = self._jit.find_spans(block, n, self._spans)
         if lines < 0:
             return None
         pieces, text_bytes = int(self._state[2]), int(self._state[3])
         done = 0
         while True:
-            done = self._jit.count_spans(self._block, self._spans, done, lines, self._table, self.bits, self._arena,
+            done = self._jit.count_spans(block, self._spans, done, lines, self._table, self.bits, self._arena,
                                          self._table.shape[0] // 2, self._state)
             if done == lines:
                 break
@@ -224,6 +235,65 @@ class CompiledTable:
         return out
 
 
+def _plain_blocks(task: _Range, chunk_bytes: int) -> Iterator[tuple[np.ndarray, int, int, int, int | None]]:
+    """:func:`_range_chunks` for a plain file, read into one reused buffer: ``(buffer, n, on-disk
+    bytes, offset, first line number or None)`` with the whole lines in ``buffer[:n]`` (valid until
+    the next item) and spare writable bytes after them. No bytes object per block: fresh 2 MiB
+    allocations (page faults, zeroed pages) and their copies cost more system time than the read."""
+    from trajprep.tokenizer._jit import SLACK, find_byte
+
+    spare = SLACK + 1
+    buf = np.empty(2 * chunk_bytes + spare, dtype=np.uint8)
+    with open(task.path, "rb", buffering=0) as raw:
+        with contextlib.suppress(AttributeError, OSError):  # a larger read-ahead for a sequential range
+            os.posix_fadvise(raw.fileno(), task.start, 0 if task.end is None else task.end - task.start, os.POSIX_FADV_SEQUENTIAL)
+        pos, have = task.start, 0   # file offset of buf[0], bytes already in buf
+        line = 1 if task.start == 0 else None
+        if task.start > 0:  # plain files only: the line that began in the previous range is not ours
+            pos = task.start - 1
+            raw.seek(pos)
+            while True:
+                got = raw.readinto(memoryview(buf)[: 2 * chunk_bytes])
+                if not got:
+                    return
+                at = find_byte(buf, 0, got, 10)
+                if at != -1:
+                    have = got - at - 1
+                    buf[:have] = buf[at + 1 : got].copy()
+                    pos += at + 1
+                    break
+                pos += got
+        while True:
+            if have + chunk_bytes + spare > buf.shape[0]:  # one line longer than the buffer: keep reading
+                bigger = np.empty(2 * buf.shape[0], dtype=np.uint8)
+                bigger[:have] = buf[:have]
+                buf = bigger
+            got = raw.readinto(memoryview(buf)[have : have + chunk_bytes])
+            total = have + got
+            if not got:  # end of file: a last line without its newline is still a line
+                if total and (task.end is None or pos < task.end):
+                    yield buf, total, total, pos, line
+                return
+            if task.end is not None:
+                limit = task.end - pos  # lines starting before buf[limit] are this range's
+                if limit <= 0:
+                    return
+                if limit <= total:
+                    at = find_byte(buf, limit - 1, total, 10)
+                    if at != -1:
+                        yield buf, at + 1, at + 1, pos, line
+                        return
+            cut = find_byte(buf, 0, total, 10, last=True) + 1
+            if cut == 0:
+                have = total
+                continue
+            yield buf, cut, cut, pos, line
+            line = None  # later blocks: numbered from their offset on an error (no newline count on the way)
+            have = total - cut
+            buf[:have] = buf[cut:total].copy()
+            pos += cut
+
+
 def compiled_available() -> bool:
     """Whether the compiled counting loop can be used (llvmlite present, ``TRAJPREP_NO_JIT`` unset)."""
     from trajprep.corpus.kernel import jit_disabled
@@ -246,16 +316,26 @@ class _Counters:
 
     def count(self, stats: dict[str, int], chunk: bytes, path: str, line: int) -> None:
         """Count one block of whole lines (``line``: number of its first line)."""
-        if self.compiled is not None:
-            got = self.compiled.add(chunk)
-            if got is not None:
-                records, text_bytes, pieces = got
-                stats["pieces"] += pieces
-                stats["records"] += records
-                stats["sentences"] += 2 * records
-                stats["text_bytes"] += text_bytes
-                return
+        if self.compiled is not None and self._took(stats, self.compiled.add(chunk)):
+            return
         _count_chunk(self.table, stats, chunk, path, line)
+
+    def count_block(self, stats: dict[str, int], block: np.ndarray, n: int, path: str, line: int) -> None:
+        """:meth:`count` of the lines in ``block[:n]`` (as :func:`_plain_blocks` yields them)."""
+        if self.compiled is not None and self._took(stats, self.compiled.add_block(block, n)):
+            return
+        _count_chunk(self.table, stats, block[:n].tobytes(), path, line)
+
+    @staticmethod
+    def _took(stats: dict[str, int], got: tuple[int, int, int] | None) -> bool:
+        if got is None:
+            return False
+        records, text_bytes, pieces = got
+        stats["pieces"] += pieces
+        stats["records"] += records
+        stats["sentences"] += 2 * records
+        stats["text_bytes"] += text_bytes
+        return True
 
     def export(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[bytes, int]]:
         key1, key2, counts, overflow = self.table.export()
@@ -447,10 +527,17 @@ def _count_tasks(tasks: list[_Range], chunk_bytes: int, progress: object, bits: 
     table = _Counters(bits, compiled)
     stats = _new_stats()
     for task in tasks:
-        for chunk, consumed, offset, line in _range_chunks(task, chunk_bytes):
-            if chunk:
+        if table.compiled is not None and not compression_of(Path(task.path)):
+            blocks: Iterator[tuple] = _plain_blocks(task, chunk_bytes)
+        else:
+            blocks = ((chunk, len(chunk), consumed, offset, line) for chunk, consumed, offset, line in _range_chunks(task, chunk_bytes))
+        for chunk, n, consumed, offset, line in blocks:
+            if n:
                 try:
-                    table.count(stats, chunk, task.path, line or 1)
+                    if isinstance(chunk, np.ndarray):
+                        table.count_block(stats, chunk, n, task.path, line or 1)
+                    else:
+                        table.count(stats, chunk, task.path, line or 1)
                 except InputFormatError as exc:
                     if line is not None or exc.line is None:
                         raise
