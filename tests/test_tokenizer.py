@@ -167,6 +167,41 @@ def test_bad_line_names_file_and_line(train_mini: Path, tmp_path: Path) -> None:
         count_pieces([bad], workers=1)
 
 
+def test_compiled_counter_equals_numpy_counter_and_counter(train_mini: Path, tmp_path: Path) -> None:
+    """The compiled loop (default) and the numpy path (TRAJPREP_NO_JIT) give the same counts and
+    statistics as Counter(str.split(" ")): on train-mini split into mid-line ranges, on pieces of
+    1 to 40 bytes around its 8- and 16-byte key words, double, leading and trailing spaces and
+    UTF-8 text, with a table of 16 slots that must grow (rehash) and an arena that must grow, and on
+    a file where one block is not the exporter's layout (that block alone goes through json)."""
+    from trajprep.tokenizer.counting import CompiledTable, compiled_available
+
+    assert compiled_available()
+    reference = count_pieces_simple(s for pair in iter_sentences(train_mini) for s in pair)
+    kwargs = dict(workers=2, split_bytes=1 << 20, chunk_bytes=1 << 16)
+    fast, slow = count_pieces([train_mini], compiled=True, **kwargs), count_pieces([train_mini], compiled=False, **kwargs)
+    assert fast.counts == slow.counts == dict(reference)
+    assert (fast.records, fast.sentences, fast.text_bytes, fast.pieces) == (slow.records, slow.sentences, slow.text_bytes, slow.pieces)
+
+    words = ["x" * n for n in range(1, 41)] + ["(4.87,", "é" * 9, "ü(-0.18,", "8bytes!!", "nine_byte", "sixteen_bytes_16", "seventeen_bytes17"]
+    rows = [{"id": i, "observation": "  ".join(words[i % 7:] + words[: i % 7]) + " ", "forecast": " " + " ".join(words[::-1][: i % 40 + 1])}
+            for i in range(300)]
+    odd = tmp_path / "odd.json"
+    odd.write_text("".join(json.dumps(r, ensure_ascii=False) + "\n" for r in rows), encoding="utf-8")
+    expected = dict(count_pieces_simple(r[k] for r in rows for k in ("observation", "forecast")))
+    table = CompiledTable(bits=4)
+    assert table.add(odd.read_bytes()) == (300, sum(len(r[k].encode()) for r in rows for k in ("observation", "forecast")), sum(expected.values()))
+    assert table.bits > 4 and {k.decode(): v for k, v in table.export().items()} == expected
+    assert count_pieces([odd], workers=1, chunk_bytes=1 << 12).counts == expected
+
+    lines = train_mini.read_bytes().splitlines(keepends=True)
+    lines[4000] = json.dumps({"id": 1, "observation": 'an "escaped" quote', "forecast": "then the rest"}).encode() + b"\n"
+    mixed = tmp_path / "mixed.json"
+    mixed.write_bytes(b"".join(lines))
+    expected = count_pieces_simple(s for pair in iter_sentences(mixed) for s in pair)
+    assert count_pieces([mixed], workers=1, chunk_bytes=1 << 16).counts == dict(expected)
+    assert CompiledTable().add(b"".join(lines[3990:4010])) is None   # nothing counted: json's turn
+
+
 def test_training_files_are_the_papers(eth_corpus: Path, tmp_path: Path) -> None:
     """The paper trains on <fold>-train-8-12-<metric>-multimodal.json; compressed variants are read too."""
     assert training_files(eth_corpus, "eth") == [eth_corpus / "eth-train-8-12-meter-multimodal.json"]
