@@ -270,10 +270,6 @@ def _plain_blocks(task: _Range, chunk_bytes: int) -> Iterator[tuple[np.ndarray, 
                 buf = bigger
             got = raw.readinto(memoryview(buf)[have : have + chunk_bytes])
             total = have + got
-            if not got:  # end of file: a last line without its newline is still a line
-                if total and (task.end is None or pos < task.end):
-                    yield buf, total, total, pos, line
-                return
             if task.end is not None:
                 limit = task.end - pos  # lines starting before buf[limit] are this range's
                 if limit <= 0:
@@ -283,6 +279,10 @@ def _plain_blocks(task: _Range, chunk_bytes: int) -> Iterator[tuple[np.ndarray, 
                     if at != -1:
                         yield buf, at + 1, at + 1, pos, line
                         return
+            if not got:  # end of file: a last line without its newline is still a line
+                if total:
+                    yield buf, total, total, pos, line
+                return
             cut = find_byte(buf, 0, total, 10, last=True) + 1
             if cut == 0:
                 have = total
