@@ -18,6 +18,12 @@ checks `tokenizer.json` and `spiece.model` byte for byte against `--reference` (
 earlier, e.g. with TRAJPREP_NO_JIT=1: the numpy counter) and prints train / dd. Needs root or the
 file's owner for the cache drop to take effect.
 
+A byte-level BPE (GPT-2's scheme, the kind most decoder base models ship) to compare with
+`trajprep tokenizer report` (docs/tokenizer.md shows both rows):
+
+    python benchmarks/tokenizer.py byte-bpe --eval-file FILE --out DIR [--vocab-size 1024]
+    trajprep tokenizer report --tokenizer TRAJPREP_TOKENIZER --tokenizer DIR --corpus CORPUS_DIR --fold eth
+
 For a measurement before the real corpus exists, `synth` writes a clearly *synthetic* corpus: the
 golden train-mini records (../shared/golden/train-mini, 9,225 lines) replicated with every decimal
 number perturbed (v -> v * scale + shift, re-printed with 2 decimals; one scale/shift per variant):
@@ -152,6 +158,29 @@ def cold(args: argparse.Namespace) -> int:
     return 0
 
 
+def byte_bpe(args: argparse.Namespace) -> int:
+    """Train a byte-level BPE on the prompts and answers of a corpus file, saved as a HF tokenizer directory."""
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+    from transformers import PreTrainedTokenizerFast
+
+    from trajprep.tokenizer.corpus import iter_sentences
+
+    sentences = [s for pair in iter_sentences(Path(args.eval_file), args.limit) for s in pair]
+    core = Tokenizer(models.BPE())
+    core.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    core.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(vocab_size=args.vocab_size, special_tokens=["<|endoftext|>"],
+                                  initial_alphabet=pre_tokenizers.ByteLevel.alphabet(), show_progress=False)
+    core.train_from_iterator(sentences, trainer)
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        print(f"benchmark: {out} exists and is not empty; give a new directory", file=sys.stderr)
+        return 1
+    PreTrainedTokenizerFast(tokenizer_object=core, eos_token="<|endoftext|>").save_pretrained(out)
+    print(f"byte-level BPE (vocabulary {core.get_vocab_size()}) trained on {len(sentences):,} sentences of {args.eval_file} -> {out}")
+    return 0
+
+
 def synth(args: argparse.Namespace) -> int:
     golden = Path(args.golden) / "hotel-train-8-12-meter-multimodal.json.gz"
     base = gzip.open(golden).read().split(b"\n")[:-1]
@@ -212,6 +241,11 @@ def main() -> int:
     p_cold.add_argument("--reference", default=None, help="tokenizer directory whose tokenizer.json and spiece.model must match byte for byte")
     p_cold.add_argument("--repeat", type=int, default=1)
     p_cold.add_argument("--tmp", default=None, help="where the trained tokenizer goes (a temporary directory)")
+    p_bb = sub.add_parser("byte-bpe", help="train a byte-level BPE on a corpus file (to compare with `tokenizer report`)")
+    p_bb.add_argument("--eval-file", required=True)
+    p_bb.add_argument("--out", required=True)
+    p_bb.add_argument("--vocab-size", type=int, default=1024)
+    p_bb.add_argument("--limit", type=int, default=None, help="only the first N records")
     p_syn = sub.add_parser("synth", help="write a SYNTHETIC corpus from the golden train-mini records")
     p_syn.add_argument("--out", required=True)
     p_syn.add_argument("--fold", default="eth")
@@ -220,7 +254,7 @@ def main() -> int:
     p_syn.add_argument("--seed", type=int, default=0)
     p_syn.add_argument("--golden", default=str(REPO.parent / "shared" / "golden" / "train-mini"))
     args = parser.parse_args()
-    return {"run": run, "cold": cold, "synth": synth}[args.cmd](args)
+    return {"run": run, "cold": cold, "byte-bpe": byte_bpe, "synth": synth}[args.cmd](args)
 
 
 if __name__ == "__main__":
