@@ -123,6 +123,10 @@ def report(
     if as_json:
         click.echo(json.dumps(rows[0] if len(rows) == 1 else rows, indent=2))
         return
+    names = [str(row["model"]) for row in rows]
+    for row, name in zip(rows, names):
+        if names.count(name) > 1:  # two `bpe` rows: tell them apart by their directories
+            row["model"] = f"{name} ({Path(str(row['tokenizer'])).name})"
     click.echo(f"measured on {len(sentences[0]):,} records of {source}")
     click.echo(format_table(rows, COMPARE_COLUMNS))
     for row in rows:

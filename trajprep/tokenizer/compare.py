@@ -13,8 +13,8 @@ trainer takes; no hub access, no remote code) and measures the same row as
   number (``(4``, ``.87,``): how cleanly numbers split from punctuation *in use*, where
   ``number_mixed`` counts vocabulary entries (a 150k vocabulary may hold many it never uses here).
 
-Vocabulary entries are judged by their decoded text (``convert_tokens_to_string``), so a byte-level
-``Ġ(4`` is `` (4`` and sentencepiece's ``▁4.87`` is ``4.87`` (the example tokenisation shows the raw tokens). Decoding is the tokenizer's own
+Vocabulary entries are judged by their decoded text (``convert_tokens_to_string``, leading spaces
+dropped as the rules drop ``▁``), so a byte-level ``Ġ(4`` is ``(4`` and sentencepiece's ``▁4.87`` is ``4.87`` (the example tokenisation shows the raw tokens). Decoding is the tokenizer's own
 ``batch_decode(ids, skip_special_tokens=True)`` with its configured space clean-up: what a serving
 engine hands back. Coverage, ``number_tokens`` and ``mixed_use`` need character offsets (a fast
 tokenizer); a slow-only one reports them as ``None``.
@@ -76,7 +76,8 @@ def vocabulary_entries(tokenizer) -> tuple[list[str], int]:
         if token in special:
             continue
         try:
-            entries.append(tokenizer.convert_tokens_to_string([token]))
+            # a leading space is the word-boundary mark (byte-level Ġ), which the rules ignore as they ignore ▁
+            entries.append(tokenizer.convert_tokens_to_string([token]).lstrip(" "))
         except Exception:  # a tokenizer whose decoder refuses a lone piece: judge the raw entry
             entries.append(token)
     return entries, len(tokenizer)
