@@ -368,6 +368,59 @@ out:
 
 declare void @llvm.memcpy.p0.p0.i64(ptr, ptr, i64, i1)
 
+; Count a piece of 1..7 bytes whose key word is ``key`` (word2 0): count_piece's short case, minus
+; the loads and masks.
+define internal void @count_short(i64 %key, i64 %len, ptr noalias %table, i64 %bits, ptr noalias %state) alwaysinline {
+entry:
+  %h = mul i64 %key, -7046029254386353131
+  %shift = sub i64 64, %bits
+  %slot0 = lshr i64 %h, %shift
+  %one = shl i64 1, %bits
+  %mask = sub i64 %one, 1
+  br label %probe
+
+probe:
+  %slot = phi i64 [ %slot0, %entry ], [ %slot1, %miss ]
+  %sw = mul i64 %slot, 4
+  %sp = getelementptr i64, ptr %table, i64 %sw
+  %lp = getelementptr i64, ptr %sp, i64 2
+  %slen = load i64, ptr %lp
+  %k1 = load i64, ptr %sp
+  %same_len = icmp eq i64 %slen, %len
+  %same1 = icmp eq i64 %k1, %key
+  %same = and i1 %same_len, %same1
+  br i1 %same, label %hit, label %other
+
+other:
+  %free = icmp eq i64 %slen, 0
+  br i1 %free, label %insert, label %miss
+
+miss:
+  %slot_n = add i64 %slot, 1
+  %slot1 = and i64 %slot_n, %mask
+  br label %probe
+
+hit:
+  %cp = getelementptr i64, ptr %sp, i64 3
+  %c = load i64, ptr %cp
+  %c1 = add i64 %c, 1
+  store i64 %c1, ptr %cp
+  ret void
+
+insert:
+  store i64 %key, ptr %sp
+  %k2p = getelementptr i64, ptr %sp, i64 1
+  store i64 0, ptr %k2p
+  store i64 %len, ptr %lp
+  %icp = getelementptr i64, ptr %sp, i64 3
+  store i64 1, ptr %icp
+  %up = getelementptr i64, ptr %state, i64 0
+  %u = load i64, ptr %up
+  %u1 = add i64 %u, 1
+  store i64 %u1, ptr %up
+  ret void
+}
+
 ; The space-delimited pieces of buf[s, e) (empty ones skipped); returns how many were counted.
 define internal i64 @count_span(ptr noalias %buf, i64 %s, i64 %e, ptr noalias %table, i64 %bits, ptr noalias %arena, ptr noalias %state) alwaysinline {
 entry:
@@ -404,6 +457,27 @@ hit:
   %tz = call i64 @llvm.cttz.i64(i64 %t, i1 true)
   %byte = lshr i64 %tz, 3
   %found = add i64 %j, %byte
+  ; most pieces (numbers, words) end inside the word they start in: the key is that word below
+  ; the space, taken from the search itself (the same key count_piece makes: word2 0)
+  %first = icmp eq i64 %j, %i
+  %before_e = icmp slt i64 %found, %e
+  %quick = and i1 %first, %before_e
+  br i1 %quick, label %short, label %clamp
+
+short:
+  %sempty = icmp eq i64 %byte, 0
+  br i1 %sempty, label %step, label %short_count
+
+short_count:
+  %neg = sub i64 0, %t
+  %lowbit = and i64 %t, %neg
+  %below = lshr i64 %lowbit, 7
+  %keep = sub i64 %below, 1
+  %key = and i64 %w, %keep
+  call void @count_short(i64 %key, i64 %byte, ptr %table, i64 %bits, ptr %state)
+  br label %step
+
+clamp:
   %beyond = icmp sgt i64 %found, %e
   %fend = select i1 %beyond, i64 %e, i64 %found
   br label %ended
@@ -412,7 +486,7 @@ at_end:
   br label %ended
 
 ended:
-  %end = phi i64 [ %fend, %hit ], [ %e, %at_end ]
+  %end = phi i64 [ %fend, %clamp ], [ %e, %at_end ]
   %len = sub i64 %end, %i
   %empty = icmp eq i64 %len, 0
   br i1 %empty, label %step, label %count
@@ -422,9 +496,10 @@ count:
   br label %step
 
 step:
-  %got = phi i64 [ 0, %ended ], [ 1, %count ]
+  %got = phi i64 [ 0, %ended ], [ 1, %count ], [ 0, %short ], [ 1, %short_count ]
+  %stop = phi i64 [ %end, %ended ], [ %end, %count ], [ %found, %short ], [ %found, %short_count ]
   %np1 = add i64 %np, %got
-  %after = add i64 %end, 1
+  %after = add i64 %stop, 1
   br label %next
 
 out:
