@@ -40,6 +40,7 @@ from trajprep.tokenizer.corpus import TEXT_PAD, chunk_text, compression_of, open
 CHUNK_BYTES = 2 << 20
 SPLIT_BYTES = 256 << 20       # a plain file is cut into ranges of about this size for the workers
 STREAM_BLOCK_BYTES = 8 << 20  # a decompressed file goes to the workers in blocks of this size
+READ_AHEAD_BYTES = 16 << 20   # asked of the kernel ahead of each block read (posix_fadvise WILLNEED)
 _MASKS = np.array([(1 << (8 * i)) - 1 for i in range(8)] + [(1 << 64) - 1], dtype=np.uint64)
 _C1 = np.uint64(0x9E3779B97F4A7C15)
 _C2 = np.uint64(0xC2B2AE3D27D4EB4F)
@@ -248,6 +249,8 @@ def _plain_blocks(task: _Range, chunk_bytes: int) -> Iterator[tuple[np.ndarray, 
         with contextlib.suppress(AttributeError, OSError):  # a larger read-ahead for a sequential range
             os.posix_fadvise(raw.fileno(), task.start, 0 if task.end is None else task.end - task.start, os.POSIX_FADV_SEQUENTIAL)
         pos, have = task.start, 0   # file offset of buf[0], bytes already in buf
+        will_need = hasattr(os, "posix_fadvise")
+        advised = 0  # file offset up to which the kernel was asked to read ahead
         line = 1 if task.start == 0 else None
         if task.start > 0:  # plain files only: the line that began in the previous range is not ours
             pos = task.start - 1
@@ -270,6 +273,16 @@ def _plain_blocks(task: _Range, chunk_bytes: int) -> Iterator[tuple[np.ndarray, 
                 buf = bigger
             got = raw.readinto(memoryview(buf)[have : have + chunk_bytes])
             total = have + got
+            if got and will_need and pos + total + READ_AHEAD_BYTES // 2 > advised:
+                # ask the kernel to read the next blocks now, while this one is counted: a cold file
+                # then streams at the disk's speed instead of waiting for each read in turn (each
+                # page asked for once: the call walks the page cache over its whole range)
+                advised = max(advised, pos + total)
+                try:
+                    os.posix_fadvise(raw.fileno(), advised, READ_AHEAD_BYTES, os.POSIX_FADV_WILLNEED)
+                except OSError:
+                    will_need = False
+                advised += READ_AHEAD_BYTES
             if task.end is not None:
                 limit = task.end - pos  # lines starting before buf[limit] are this range's
                 if limit <= 0:
