@@ -15,8 +15,8 @@ drops the training file from the page cache (posix_fadvise DONTNEED: the state a
 leaves it in), times one cold `dd` read of it, drops it again and times the whole `trajprep tokenizer
 train` process (a subprocess, as a user runs it), each with the load average before and after; then
 checks `tokenizer.json` and `spiece.model` byte for byte against `--reference` (a directory trained
-earlier, e.g. with TRAJPREP_NO_JIT=1: the numpy counter) and prints train / dd. Needs root or the
-file's owner for the cache drop to take effect.
+earlier, e.g. with TRAJPREP_NO_JIT=1: the numpy counter) and prints train / dd. The drop needs no
+root (it evicts the file's clean pages; pages another process has mapped stay).
 
 A byte-level BPE (GPT-2's scheme, the kind most decoder base models ship) to compare with
 `trajprep tokenizer report` (docs/tokenizer.md shows both rows):
