@@ -177,11 +177,13 @@ def test_compiled_counter_equals_numpy_counter_and_counter(train_mini: Path, tmp
 
     assert compiled_available()
     reference = count_pieces_simple(s for pair in iter_sentences(train_mini) for s in pair)
+    slow = count_pieces([train_mini], compiled=False, workers=1)  # the numpy path's own splits are tested above
+    assert slow.counts == dict(reference)
     for kwargs in (dict(workers=2, split_bytes=1 << 20, chunk_bytes=1 << 16),   # ranges cut mid-line
                    dict(workers=2, split_bytes=100_003, chunk_bytes=1 << 20),   # ranges shorter than a block
                    dict(workers=1, split_bytes=1_000_003, chunk_bytes=1000)):   # blocks shorter than a line
-        fast, slow = count_pieces([train_mini], compiled=True, **kwargs), count_pieces([train_mini], compiled=False, **kwargs)
-        assert fast.counts == slow.counts == dict(reference), kwargs
+        fast = count_pieces([train_mini], compiled=True, **kwargs)
+        assert fast.counts == dict(reference), kwargs
         assert (fast.records, fast.sentences, fast.text_bytes, fast.pieces) == (slow.records, slow.sentences, slow.text_bytes, slow.pieces)
 
     words = ["x" * n for n in range(1, 41)] + ["(4.87,", "é" * 9, "ü(-0.18,", "8bytes!!", "nine_byte", "sixteen_bytes_16", "seventeen_bytes17"]
