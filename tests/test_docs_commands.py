@@ -2,9 +2,10 @@
 
 The README and each page of docs/ show commands in fenced shell blocks. These tests collect every
 ``trajprep ...`` line of those blocks (also written ``$T``, ``"$T"``, ``.venv/bin/trajprep`` or
-``python -m trajprep``; continuation lines joined, comments and shell operators cut) and parse each
-with the real click CLI: the subcommand exists, every option is one it has, required arguments are
-there and values have their types. A renamed option or a removed command fails here, naming the page
+``python -m trajprep``; continuation lines joined, comments and shell operators cut, a
+``"${NAME:-default}"`` value read as its default) and parse each with the real click CLI: the
+subcommand exists, every option is one it has, required arguments are there and values have their
+types. A renamed option or a removed command fails here, naming the page
 and the line. Options whose value is a path that must exist are accepted when only the path is
 missing (the pages name files the reader makes earlier). The worked examples also *run* as written:
 docs/own-data.md's block in ``tests/test_spec.py::test_docs_example_end_to_end``, and the README's
@@ -59,10 +60,14 @@ def _logical_lines(block: str, first_line: int) -> list[tuple[int, str]]:
     return out
 
 
+# "${SAMPLES:-20}": a knob the page names (tests run the block cheaper), parsed as its default
+DEFAULTED = re.compile(r"\$\{\w+:-([^}]*)\}")
+
+
 def _trajprep_args(line: str) -> list[list[str]]:
     """Each trajprep invocation on one shell line (after ``&&``, ``;``, ``|`` or ``$(``), as words."""
     try:
-        words = shlex.split(line, comments=True, posix=True)
+        words = shlex.split(DEFAULTED.sub(r"\1", line), comments=True, posix=True)
     except ValueError:  # an unbalanced quote: not a shell line (a table, prose)
         return []
     found: list[list[str]] = []

@@ -17,15 +17,20 @@ import json
 import math
 import os
 import re
+import shlex
 import shutil
+import signal
+import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from conftest import run_cli
 from tiny_chat_model import save_tiny_llama, trajprep_chat_tokenizer
+from tiny_served import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "train_sft.py"
@@ -38,6 +43,8 @@ FORMS = ("messages", "prompt-completion")
 LIMIT, BATCH, STEPS = 8, 2, 24
 # the stream loads the phase at each epoch's start: fewer, longer epochs (2 of 12 steps)
 STREAM_LIMIT = 24
+# bound on the serving block: the server's start (15-60 s) and 181 requests of 8 tokens (~0.3 s each at load 12)
+SERVE_BLOCK_S = 600
 
 
 def train_sft():
@@ -227,35 +234,137 @@ def doc_block(heading: str) -> str:
     return m.group(1)
 
 
+def doc_env(folder: Path, data_root: Path, **extra: str) -> dict[str, str]:
+    """The environment the doc's blocks run in: ``trajprep``, ``python`` and ``transformers`` on PATH are
+    this checkout's (wrappers in FOLDER/bin), the data is the shared one, the hub is offline."""
+    bin_dir = folder / "bin"
+    bin_dir.mkdir(exist_ok=True)
+    wrappers = {
+        "python": f'exec "{sys.executable}" "$@"',
+        "trajprep": f'exec "{sys.executable}" -m trajprep "$@"',
+        "transformers": f'exec "{sys.executable}" -m transformers.cli.transformers "$@"',
+    }
+    for name, target in wrappers.items():
+        (bin_dir / name).write_text(f"#!/bin/sh\n{target}\n")
+        (bin_dir / name).chmod(0o755)
+    return {
+        **os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
+        "TRAJPREP_DATA": str(data_root), "OMP_NUM_THREADS": "1", "HF_HOME": str(folder / "hf"), "HF_HUB_OFFLINE": "1",
+        "TRANSFORMERS_OFFLINE": "1", "NO_PROXY": "127.0.0.1", **extra,
+    }
+
+
+@pytest.fixture(scope="module")
+def first_block(tiny_model: Path, data_root: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str, subprocess.CompletedProcess]:
+    """docs/llm-finetuning.md's first block run as written, by bash, in a fresh folder beside a copy of
+    examples/ (the folder, the block, the run); the page's model name is the tiny model saved under it."""
+    folder = tmp_path_factory.mktemp("doc")
+    block = doc_block("The fewest commands")
+    model_name = re.search(r"--model (\S+)", block).group(1)
+    shutil.copytree(tiny_model, folder / model_name)
+    (folder / "examples").mkdir()
+    shutil.copy(EXAMPLE, folder / "examples" / EXAMPLE.name)
+    env = doc_env(folder, data_root, STEPS="6")
+    run = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=folder, env=env, capture_output=True, text=True, timeout=900)
+    return folder, block, run
+
+
 @pytest.mark.slow
-def test_doc_commands_run_as_written(tiny_model: Path, data_root: Path, tmp_path: Path) -> None:
+def test_doc_commands_run_as_written(first_block: tuple[Path, str, subprocess.CompletedProcess]) -> None:
     """docs/llm-finetuning.md's fewest commands (ingest -> export -> train_sft.py from the stream) run as
     written, by bash, in a fresh folder beside a copy of examples/: ``trajprep`` and ``python`` are this
     checkout's; the model name the page gives resolves to the tiny model saved under that name in the
     folder (a local directory comes before the hub; HF_HUB_OFFLINE=1); STEPS=6, the variable the page
     names for the step count. They leave the eth test chat file (181 records) and a trained model."""
-    block = doc_block("The fewest commands")
+    folder, block, run = first_block
     firsts = [line.split()[:2] for line in block.splitlines() if line and not line.startswith((" ", "#"))]
     assert firsts == [["trajprep", "ingest"], ["trajprep", "export"], ["python", "examples/train_sft.py"]]
-    model_name = re.search(r"--model (\S+)", block).group(1)
-    shutil.copytree(tiny_model, tmp_path / model_name)
-    (tmp_path / "examples").mkdir()
-    shutil.copy(EXAMPLE, tmp_path / "examples" / EXAMPLE.name)
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    for name, target in (("python", f'exec "{sys.executable}" "$@"'), ("trajprep", f'exec "{sys.executable}" -m trajprep "$@"')):
-        (bin_dir / name).write_text(f"#!/bin/sh\n{target}\n")
-        (bin_dir / name).chmod(0o755)
-    env = {
-        **os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
-        "TRAJPREP_DATA": str(data_root), "STEPS": "6", "OMP_NUM_THREADS": "1", "HF_HOME": str(tmp_path / "hf"), "HF_HUB_OFFLINE": "1",
-    }
-    run = subprocess.run(["bash", "-euo", "pipefail", "-c", block], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-4000:]
-    chat = tmp_path / "corpus" / "eth-test-8-12-meter.messages.json"
+    chat = folder / "corpus" / "eth-test-8-12-meter.messages.json"
     assert len(chat.read_text().splitlines()) == 181
-    summary = json.loads((tmp_path / "sft-eth" / "train_summary.json").read_text())
+    summary = json.loads((folder / "sft-eth" / "train_summary.json").read_text())
     assert summary["steps"] == 6 and summary["source"].startswith("stream ") and "augment=sample" in summary["source"]
     assert math.isfinite(summary["train_loss"])
-    assert (tmp_path / "sft-eth" / "model.safetensors").is_file()
+    assert (folder / "sft-eth" / "model.safetensors").is_file()
     assert re.search(r"6 steps, .* tokens carry the loss", run.stdout)
+
+
+def port_closed(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) != 0
+
+
+def stop_group(proc: subprocess.Popen) -> None:
+    """End the block's process group (bash, and the server it put in the background), bounded."""
+    for sig, wait_s in ((signal.SIGTERM, 20), (signal.SIGKILL, 10)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(proc.pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.2)
+    if proc.poll() is None:
+        proc.kill()
+    proc.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_doc_serving_commands_run_as_written(
+    script, first_block: tuple[Path, str, subprocess.CompletedProcess], data_root: Path,
+) -> None:
+    """docs/llm-finetuning.md's second block (serve -> predict -> eval -> stop) runs as written, by bash, in
+    the first block's folder on the model it trained: ``transformers serve sft-eth`` on 127.0.0.1 at a
+    free PORT, SAMPLES=1 and MAX_TOKENS=8 (the variables the page names). Proven: the exported test file
+    asks what the model was trained on (train_sft.py's own stream, built from the page's training
+    command, yields on the test phase exactly the file's turns, and its train records have the same
+    turn roles and framing); the predictions file has one line per test record (ids those of the file,
+    SAMPLES answers each); eval prints eth's ADE/FDE for the model beside Stop, Linear and Kalman;
+    the block's `kill` stopped the server (the port is closed). The server is killed in any case."""
+    folder, first, first_run = first_block
+    assert first_run.returncode == 0, first_run.stderr[-4000:]
+    block = doc_block("Serving, predicting, scoring")
+    firsts = [line.split()[:2] for line in block.splitlines() if line and not line.startswith((" ", "#"))]
+    assert [f for f in firsts if f[0] in ("transformers", "trajprep", "kill")] == [
+        ["transformers", "serve"], ["trajprep", "predict"], ["trajprep", "eval"], ["kill", '"$server"']]
+    assert re.search(r"^transformers serve sft-eth --host 127\.0\.0\.1 ", block, re.M)  # loopback only
+
+    # the test file's framing and system prompt are the training stream's: train_sft.py's own dataset
+    train_command = " ".join(line.rstrip("\\ ") for line in first.splitlines() if "train_sft.py" in line or line.startswith(" "))
+    words = [w.replace("${STEPS:-3000}", "6") for w in shlex.split(train_command)[2:]]
+    args = script.parse_args([*[w if w != "store" else str(folder / "store") for w in words]])
+    exported = [json.loads(line) for line in (folder / "corpus" / "eth-test-8-12-meter.messages.json").read_text().splitlines()]
+    args.phase = "test"
+    assert [r["messages"] for r in script.stream_dataset(args)] == [r["messages"] for r in exported]
+    args.phase, args.limit = "train", 3
+    trained = [r["messages"] for r in script.stream_dataset(args)]
+    assert {tuple(t["role"] for t in m) for m in trained} == {tuple(t["role"] for t in m) for m in (r["messages"] for r in exported)} == {("user", "assistant")}
+    question = exported[0]["messages"][0]["content"].split("\n")[0]
+    assert all(m[0]["content"].split("\n")[0] == question for m in trained)  # plain framing: question, newline, context
+
+    port = free_port()
+    env = doc_env(folder, data_root, PORT=str(port), SAMPLES="1", MAX_TOKENS="8")
+    # its own process group: the server the block puts in the background is ended with it
+    proc = subprocess.Popen(["bash", "-euo", "pipefail", "-c", block], cwd=folder, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=SERVE_BLOCK_S)
+        assert proc.returncode == 0, out[-3000:] + err[-5000:]
+        deadline = time.monotonic() + 30
+        while not port_closed(port):
+            assert time.monotonic() < deadline, "the block's kill left the server listening"
+            time.sleep(0.2)
+    finally:
+        stop_group(proc)
+    lines = [json.loads(line) for line in (folder / "preds" / "eth-test-meter.jsonl").read_text().splitlines()]
+    assert len(lines) == len(exported) == 181
+    assert sorted(d["id"] for d in lines) == sorted(r["id"] for r in exported)
+    assert all(len(d["prediction"]) == 1 for d in lines)
+    assert "181 records answered (181 answers), 181 requests" in out
+    table = {m.group(1).strip(): m.group(2) for m in re.finditer(r"^(.+?)\s+(\d+\.\d+/\d+\.\d+)\s*$", out, re.M)}
+    assert set(table) == {"sft-eth (best of 1)", "Stop", "Linear", "Kalman"}, out
+    assert re.search(r"^method\s+eth\s*$", out, re.M) and "targets: eth 181" in out
