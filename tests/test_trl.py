@@ -346,6 +346,7 @@ def test_doc_serving_commands_run_as_written(
     question = exported[0]["messages"][0]["content"].split("\n")[0]
     assert all(m[0]["content"].split("\n")[0] == question for m in trained)  # plain framing: question, newline, context
 
+    assert shutil.which("curl"), "the block waits for the server with curl"
     port = free_port()
     env = doc_env(folder, data_root, PORT=str(port), SAMPLES="1", MAX_TOKENS="8")
     # its own process group: the server the block puts in the background is ended with it
@@ -364,6 +365,10 @@ def test_doc_serving_commands_run_as_written(
     assert len(lines) == len(exported) == 181
     assert sorted(d["id"] for d in lines) == sorted(r["id"] for r in exported)
     assert all(len(d["prediction"]) == 1 for d in lines)
+    # what predict recorded sending: the training command's framing and (no) system prompt
+    (selection,) = json.loads((folder / "preds" / "predict.json").read_text())["selections"].values()
+    assert args.system_prompt is None and selection["chat"] == {"framing": args.chat_framing, "system_prompt_sha256": None}
+    assert selection["model"] == "sft-eth" and selection["endpoint"] == f"http://127.0.0.1:{port}/v1"
     assert "181 records answered (181 answers), 181 requests" in out
     table = {m.group(1).strip(): m.group(2) for m in re.finditer(r"^(.+?)\s+(\d+\.\d+/\d+\.\d+)\s*$", out, re.M)}
     assert set(table) == {"sft-eth (best of 1)", "Stop", "Linear", "Kalman"}, out
