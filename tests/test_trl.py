@@ -6,7 +6,8 @@ no hub access. Training runs in this process, so the collated batches the model 
 trainer's ``compute_loss`` received them; the script counts tokens there) can be read back: the
 tokens that carry the loss (labels != -100) are decoded and compared, as text, with the records'
 assistant answers followed by the template's end of turn ``<|im_end|>\\n`` — nothing of the
-prompt, nothing missing.
+prompt, nothing missing. The page's two bash blocks run as written: store -> export -> train_sft.py,
+then, on the model that trained, ``transformers serve`` -> ``trajprep predict`` -> ``eval predictions``.
 """
 
 from __future__ import annotations
