@@ -271,9 +271,11 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
     """Neighbours ranked by distance at the last observed step (the paper's order).
 
     The paper takes ``argsort(dist)[1:max_peds]`` with numpy's default sort on float32 distances
-    and prepends the target. Rows are sorted per window size so that every row goes through the same
-    1-D sort a per-window ``np.argsort`` would use (identical tie handling). With ``shuffle_seed``
-    (the train phase), ``np.random.shuffle(near[1:])`` is replayed with the legacy global RNG seeded
+    and prepends the target. Windows of up to ``TREE_MIN_PEDS - 1`` pedestrians do exactly that
+    (:func:`_nearest_dense`); larger ones take candidates from a k-d tree and fall back to the
+    paper's full sort only for targets whose nearest ranks are not certain (:func:`_nearest_tree`),
+    so a target costs the same in a crowd of 1,000 as in one of 20. With ``shuffle_seed`` (the
+    train phase), ``np.random.shuffle(near[1:])`` is replayed with the legacy global RNG seeded
     once: one call per target, in target order.
     """
     P = windows.num_peds
@@ -286,16 +288,12 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
         win = np.flatnonzero(n_ped == n)
         base = starts[win]                                  # (Wn,)
         peds = base[:, None] + np.arange(n)[None, :]        # (Wn, n) rows of each window
-        pos = last_obs[peds]                                # (Wn, n, 2)
-        # (Wn, target, other) float32 distances, rounded as np.linalg.norm rounds them: a square
-        # per axis, one sum, the root (the sum over an axis of 2 written out)
-        dx = pos[:, None, :, 0] - pos[:, :, None, 0]
-        dy = pos[:, None, :, 1] - pos[:, :, None, 1]
-        dist = np.sqrt(dx * dx + dy * dy)
-        order = np.argsort(dist.reshape(-1, n), axis=-1).reshape(win.size, n, n)
-        near = order[:, :, 1:max_peds]                      # (Wn, n, m)
+        m = min(int(n), max_peds) - 1
+        if n < max(TREE_MIN_PEDS, max_peds + TREE_SPARE + 1):
+            near = _nearest_dense(last_obs[peds], max_peds)  # (Wn, n, m) positions within each window
+        else:
+            near = np.stack([_nearest_tree(last_obs[row], max_peds) for row in peds])
         targets = peds.reshape(-1)
-        m = near.shape[-1]
         members[targets, 0] = targets
         members[targets, 1 : 1 + m] = np.take_along_axis(
             np.broadcast_to(peds[:, None, :], (win.size, n, n)), near, axis=-1
@@ -304,6 +302,71 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
     if shuffle_seed is not None:
         shuffle_neighbours(members, size, shuffle_seed)
     return PromptSets(members=members, size=size)
+
+
+# Windows of at least this many pedestrians take their neighbour candidates from a k-d tree; below
+# it the whole distance matrix is cheaper than building a tree (benchmarks/crowds.py --prompts).
+TREE_MIN_PEDS = 64
+# Candidates the tree returns per target beyond the max_peds ranks the prompt set needs: a few
+# spares let a target whose 5th and 6th distances tie in float64 but not in float32 stay on the fast path.
+TREE_SPARE = 3
+# Relative error bound of a float32 distance (rounded difference, squares, sum, root: < 4 * 2**-24)
+# with a wide margin: a candidate set is certain when every other pedestrian's float64 distance,
+# shrunk by it, still exceeds the last rank's float32 distance.
+F32_DISTANCE_SLACK = 1e-6
+
+
+def _dense_distances(pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(..., t, n) float32 distances from ``targets`` (..., t, 2) to every ``pos`` (..., n, 2), rounded
+    as ``np.linalg.norm`` rounds them: a square per axis, one sum, the root (the sum over an axis
+    of 2 written out). Element [.., i, j] is ``|pos[j] - targets[i]|`` as the paper computes it."""
+    dx = pos[..., None, :, 0] - targets[..., :, None, 0]
+    dy = pos[..., None, :, 1] - targets[..., :, None, 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def _nearest_dense(pos: np.ndarray, max_peds: int) -> np.ndarray:
+    """(Wn, n, m) the paper's neighbours of every pedestrian of ``Wn`` windows, positions ``pos`` (Wn, n, 2).
+
+    Each row of the (Wn * n, n) distance matrix goes through the same 1-D ``np.argsort`` a
+    per-window sort would use (identical tie handling)."""
+    wn, n, _ = pos.shape
+    dist = _dense_distances(pos, pos)
+    order = np.argsort(dist.reshape(-1, n), axis=-1).reshape(wn, n, n)
+    return order[:, :, 1:max_peds]
+
+
+def _nearest_tree(pos: np.ndarray, max_peds: int) -> np.ndarray:
+    """(n, m) the paper's neighbours of every pedestrian of one window (``pos`` (n, 2) float32), in O(n log n).
+
+    A k-d tree gives each target its ``max_peds + TREE_SPARE`` nearest candidates (float64); their
+    float32 distances are computed as the paper computes them. The paper's ``argsort(dist)[:max_peds]``
+    is then known without sorting the whole row when the first ``max_peds + 1`` sorted candidate
+    distances are strictly increasing (no tie, so any sort puts them in the same order) and every
+    pedestrian outside the candidates is provably farther (its float64 distance is at least the last
+    candidate's, and its float32 distance within ``F32_DISTANCE_SLACK`` of that). Any other target
+    (an exact tie, a coarse float32 rounding, non-finite positions) gets the paper's full row and
+    ``np.argsort``, so ties are broken exactly as the paper's sort breaks them.
+    """
+    from scipy.spatial import cKDTree
+
+    if not np.isfinite(pos).all():
+        return _nearest_dense(pos[None], max_peds)[0]
+    n, k = pos.shape[0], max_peds + TREE_SPARE  # k < n: smaller windows take the dense path
+    near = np.empty((n, max_peds - 1), dtype=np.int64)
+    pos64 = pos.astype(np.float64)
+    bound, cand = cKDTree(pos64).query(pos64, k=k)
+    d32 = _dense_distances(pos[cand], pos[:, None, :])[:, 0, :]  # (n, k): |pos[cand] - pos[target]|
+    rank = np.argsort(d32, axis=-1, kind="stable")
+    ranked = np.take_along_axis(d32, rank, axis=-1)
+    certain = (np.diff(ranked[:, : max_peds + 1], axis=-1) > 0).all(axis=-1)
+    certain &= ranked[:, max_peds - 1] < bound[:, -1] * (1 - F32_DISTANCE_SLACK)
+    near[certain] = np.take_along_axis(cand[certain], rank[certain, 1:max_peds], axis=-1)
+    unsure = np.flatnonzero(~certain)
+    if unsure.size:
+        order = np.argsort(_dense_distances(pos, pos[unsure]), axis=-1)  # the paper's rows
+        near[unsure] = order[:, 1:max_peds]
+    return near
 
 
 def shuffle_neighbours(members: np.ndarray, size: np.ndarray, seed: int) -> None:
