@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from trajprep import windows as windows_module
 from trajprep.store import TrackStore
-from trajprep.windows import WindowOptions, build_windows, phase_windows, polyfit_residuals, prompt_sets
+from trajprep.windows import Windows, WindowOptions, build_windows, phase_windows, polyfit_residuals, prompt_sets
 
 # The acceptance figures of the leave-one-out test splits (windows, target trajectories).
 TEST_COUNTS = {"eth": (70, 181), "hotel": (301, 1053), "univ": (947, 24334), "zara1": (602, 2253), "zara2": (921, 5833)}
@@ -79,3 +80,86 @@ def test_train_shuffle_replays_numpy_legacy_rng() -> None:
         near = plain.members[p, 1 : plain.size[p]].copy()
         np.random.shuffle(near[1:])
         assert shuffled.members[p, 1 : shuffled.size[p]].tolist() == near.tolist()
+
+
+def _all_dense(monkeypatch: pytest.MonkeyPatch, w, **kw):
+    """The prompt sets with every window on the paper's full distance sort (no k-d tree)."""
+    with monkeypatch.context() as m:
+        m.setattr(windows_module, "TREE_MIN_PEDS", 10**9)
+        return prompt_sets(w, **kw)
+
+
+def _all_tree(monkeypatch: pytest.MonkeyPatch, w, **kw):
+    """The prompt sets with every window big enough for it (> max_peds + TREE_SPARE) on the k-d tree path."""
+    with monkeypatch.context() as m:
+        m.setattr(windows_module, "TREE_MIN_PEDS", 1)
+        return prompt_sets(w, **kw)
+
+
+def _crowd(n: int, *, decimals: int, seed: int, duplicates: int = 0) -> Windows:
+    """One 20-step window of ``n`` walkers in a 10 m square, positions rounded to ``decimals`` (ties
+    in the distance order at coarse rounding); ``duplicates`` walkers copy another's path exactly."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(0, 10, size=(n, 1, 2))
+    xy = start + np.cumsum(rng.normal(0, 0.3, size=(n, 20, 2)), axis=1)
+    xy[n - duplicates :] = xy[:duplicates]
+    frames = np.tile(np.arange(0, 200, 10), n)
+    agents = np.repeat(np.arange(n), 20)
+    return build_windows(frames, agents, np.round(xy.reshape(-1, 2), decimals), scene="crowd")
+
+
+def test_tree_prompts_equal_full_sort_on_univ(eth_ucy_store: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On univ's real test windows (up to 60+ pedestrians, 2-decimal positions, so equal distances
+    occur), the k-d tree path gives every window of 9+ pedestrians the same neighbours in the same
+    order as the paper's full sort, with and without the train shuffle."""
+    w = phase_windows(TrackStore.open(eth_ucy_store), "leave-one-out", "univ", "test")
+    assert (w.n_ped > windows_module.MAX_PROMPT_PEDS + windows_module.TREE_SPARE).mean() > 0.9
+    for seed in (None, 0):
+        tree, dense = _all_tree(monkeypatch, w, shuffle_seed=seed), _all_dense(monkeypatch, w, shuffle_seed=seed)
+        assert np.array_equal(tree.members, dense.members) and np.array_equal(tree.size, dense.size)
+
+
+@pytest.mark.parametrize(("n", "decimals", "duplicates"), [(70, 2, 0), (300, 1, 0), (200, 0, 0), (150, 2, 20)])
+def test_tree_prompts_break_ties_as_numpy_sort(n: int, decimals: int, duplicates: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Dense windows with many exactly equal distances (positions on a 0.1 m or 1 m grid, walkers on
+    top of each other): the tree path names the neighbours numpy's default (unstable) argsort of the
+    whole row names, i.e. ties fall back to that sort rather than to the tree's or a stable order."""
+    for seed in range(3):
+        w = _crowd(n, decimals=decimals, seed=seed, duplicates=duplicates)
+        tree, dense = _all_tree(monkeypatch, w), _all_dense(monkeypatch, w)
+        assert np.array_equal(tree.members, dense.members)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
+def test_tree_prompts_non_finite_positions(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A window holding a NaN or infinite position (a hand-built ``Windows``; stores reject them) gets
+    the paper's full sort, NaN last as numpy sorts it, instead of a k-d tree over non-finite points."""
+    w = _crowd(80, decimals=2, seed=5)
+    w.traj[3, w.obs_len - 1] = np.nan
+    w.traj[7, w.obs_len - 1, 0] = np.inf
+    tree, dense = _all_tree(monkeypatch, w), _all_dense(monkeypatch, w)
+    assert np.array_equal(tree.members, dense.members)
+
+
+def test_tree_prompts_outsider_tied_in_float32(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A pedestrian outside the tree's candidates (9th by float64 distance) whose float32 distance
+    equals the 5th-ranked candidate's: the candidates alone look tie-free, yet numpy's full sort may
+    name the outsider (here: the lower row, on this machine's numpy). The float64 bound sends such a
+    target to the full sort, so it gets the paper's neighbour whichever way the sort breaks the tie
+    (both row orders are tried). Positions are float32 values on the unit circle around the target
+    where the float32 distance rounds to 0.99999994 or 1.0 and the float64 order differs."""
+    f = np.float32
+    outsider, fourth = (f(0.055721585), f(0.99844635)), (f(0.69368804), f(0.7202755))
+    on_circle = [(f(0.5438083), f(0.83920944)), (f(0.8375073), f(0.54642606)), (f(0.6703264), f(0.7420663))]
+    d32 = [np.sqrt(x * x + y * y) for x, y in (outsider, fourth, *on_circle)]
+    d64 = [np.hypot(float(x), float(y)) for x, y in (outsider, fourth, *on_circle)]
+    assert d32[0] == d32[1] < min(d32[2:]) and d64[0] > max(d64[1:])  # tied in float32, last in float64
+    near = [(0.5, 0.0), (0.0, -0.6), (-0.7, 0.0)]
+    far = [(100.0 + i, 100.0 + 2 * i) for i in range(60)]
+    for rows in ([(0.0, 0.0), outsider, *near, fourth, *on_circle, *far], [(0.0, 0.0), *near, fourth, *on_circle, *far, outsider]):
+        pos = np.array(rows, dtype=np.float32)
+        n = pos.shape[0]
+        w = Windows(scene=np.array(["s"], dtype=object), frame=np.zeros(1, dtype=np.int64), offsets=np.array([0, n]),
+                    agent_id=np.arange(n), traj=np.repeat(pos[:, None, :], 20, axis=1), non_linear=np.zeros(n, dtype=bool))
+        tree, dense = _all_tree(monkeypatch, w), _all_dense(monkeypatch, w)
+        assert np.array_equal(tree.members, dense.members)
