@@ -271,10 +271,10 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
     """Neighbours ranked by distance at the last observed step (the paper's order).
 
     The paper takes ``argsort(dist)[1:max_peds]`` with numpy's default sort on float32 distances
-    and prepends the target. Windows of up to ``TREE_MIN_PEDS - 1`` pedestrians do exactly that
-    (:func:`_nearest_dense`); larger ones take candidates from a k-d tree and fall back to the
+    and prepends the target. Windows of fewer than ``TREE_MIN_PEDS`` pedestrians do exactly that
+    (:func:`_nearest_dense`); larger ones take candidates from one k-d tree and fall back to the
     paper's full sort only for targets whose nearest ranks are not certain (:func:`_nearest_tree`),
-    so a target costs the same in a crowd of 1,000 as in one of 20. With ``shuffle_seed`` (the
+    so a target costs about the same in a crowd of 1,000 as in one of 20. With ``shuffle_seed`` (the
     train phase), ``np.random.shuffle(near[1:])`` is replayed with the legacy global RNG seeded
     once: one call per target, in target order.
     """
@@ -284,32 +284,39 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
     last_obs = windows.traj[:, windows.obs_len - 1, :]  # float32
     n_ped = windows.n_ped
     starts = windows.offsets[:-1]
-    for n in unique_sorted(n_ped):
-        win = np.flatnonzero(n_ped == n)
-        base = starts[win]                                  # (Wn,)
-        peds = base[:, None] + np.arange(n)[None, :]        # (Wn, n) rows of each window
-        m = min(int(n), max_peds) - 1
-        if n < max(TREE_MIN_PEDS, max_peds + TREE_SPARE + 1):
-            near = _nearest_dense(last_obs[peds], max_peds)  # (Wn, n, m) positions within each window
-        else:
-            near = np.stack([_nearest_tree(last_obs[row], max_peds) for row in peds])
+    tree = n_ped >= max(TREE_MIN_PEDS, max_peds + TREE_SPARE + 1)
+    if tree.any():
+        # a window with a non-finite position keeps the paper's sort (NaN last), not a tree over it
+        finite = np.isfinite(last_obs).all(axis=1)
+        tree &= np.logical_and.reduceat(finite, starts) if P else tree
+    for n in unique_sorted(n_ped[~tree]):
+        win = np.flatnonzero((n_ped == n) & ~tree)
+        peds = starts[win][:, None] + np.arange(n)[None, :]  # (Wn, n) rows of each window
+        near = _nearest_dense(last_obs[peds], max_peds)      # (Wn, n, m) positions within each window
         targets = peds.reshape(-1)
+        m = near.shape[-1]
         members[targets, 0] = targets
         members[targets, 1 : 1 + m] = np.take_along_axis(
             np.broadcast_to(peds[:, None, :], (win.size, n, n)), near, axis=-1
         ).reshape(targets.size, m)  # explicit rows: m is 0 for lone pedestrians (min_peds=1)
         size[targets] = 1 + m
+    if tree.any():
+        targets, near = _nearest_tree(last_obs, windows.offsets, np.flatnonzero(tree), max_peds)
+        members[targets, 0] = targets
+        members[targets, 1:] = near
+        size[targets] = max_peds
     if shuffle_seed is not None:
         shuffle_neighbours(members, size, shuffle_seed)
     return PromptSets(members=members, size=size)
 
 
-# Windows of at least this many pedestrians take their neighbour candidates from a k-d tree; below
-# it the whole distance matrix is cheaper than building a tree (benchmarks/crowds.py --prompts).
+# Windows of at least this many pedestrians take their neighbour candidates from the k-d tree; below
+# it the whole distance matrix costs less per target (benchmarks/crowds.py --prompts measures both).
 TREE_MIN_PEDS = 64
-# Candidates the tree returns per target beyond the max_peds ranks the prompt set needs: a few
-# spares let a target whose 5th and 6th distances tie in float64 but not in float32 stay on the fast path.
-TREE_SPARE = 3
+# Candidates the tree returns per target beyond the max_peds ranks the prompt set needs: one, the
+# next rank, which must be strictly farther (more spares cost ~10 % more query time each and spare
+# only the rare target whose next distances agree to 1e-6).
+TREE_SPARE = 1
 # Relative error bound of a float32 distance (rounded difference, squares, sum, root: < 4 * 2**-24)
 # with a wide margin: a candidate set is certain when every other pedestrian's float64 distance,
 # shrunk by it, still exceeds the last rank's float32 distance.
@@ -331,42 +338,56 @@ def _nearest_dense(pos: np.ndarray, max_peds: int) -> np.ndarray:
     Each row of the (Wn * n, n) distance matrix goes through the same 1-D ``np.argsort`` a
     per-window sort would use (identical tie handling)."""
     wn, n, _ = pos.shape
-    dist = _dense_distances(pos, pos)
-    order = np.argsort(dist.reshape(-1, n), axis=-1).reshape(wn, n, n)
+    order = np.argsort(_dense_distances(pos, pos).reshape(-1, n), axis=-1).reshape(wn, n, n)
     return order[:, :, 1:max_peds]
 
 
-def _nearest_tree(pos: np.ndarray, max_peds: int) -> np.ndarray:
-    """(n, m) the paper's neighbours of every pedestrian of one window (``pos`` (n, 2) float32), in O(n log n).
+def _nearest_tree(pos: np.ndarray, offsets: np.ndarray, win: np.ndarray, max_peds: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows (R,), their neighbours (R, max_peds - 1) as rows): the paper's neighbours of every
+    pedestrian of windows ``win`` (each with more than ``max_peds + TREE_SPARE`` finite positions
+    ``pos`` (P, 2) float32), in O(log n) per target.
 
-    A k-d tree gives each target its ``max_peds + TREE_SPARE`` nearest candidates (float64); their
-    float32 distances are computed as the paper computes them. The paper's ``argsort(dist)[:max_peds]``
-    is then known without sorting the whole row when the first ``max_peds + 1`` sorted candidate
-    distances are strictly increasing (no tie, so any sort puts them in the same order) and every
-    pedestrian outside the candidates is provably farther (its float64 distance is at least the last
-    candidate's, and its float32 distance within ``F32_DISTANCE_SLACK`` of that). Any other target
-    (an exact tie, a coarse float32 rounding, non-finite positions) gets the paper's full row and
-    ``np.argsort``, so ties are broken exactly as the paper's sort breaks them.
+    One k-d tree over all of them gives each target its ``k = max_peds + TREE_SPARE`` nearest
+    candidates (float64). The windows lie in one 3-D space, window ``i`` in the plane
+    ``z = i * sep`` with ``sep`` beyond every window's diameter: distances within a window are
+    exactly the 2-D ones (dz = 0) and every other window is farther than the whole own window, which
+    holds more than ``k`` points. The candidates' float32 distances are computed as the paper's.
+    The paper's ``argsort(dist)[:max_peds]`` is then known without sorting the whole row when the
+    first ``max_peds + 1`` sorted candidate distances are strictly increasing (no tie, so any sort
+    orders them alike) and every pedestrian outside the candidates is provably farther (its float64
+    distance is at least the last candidate's, its float32 one within ``F32_DISTANCE_SLACK`` of
+    that). Any other target (an exact tie, a float32 rounding near the edge) gets the paper's full
+    row and ``np.argsort``, so ties are broken exactly as the paper's sort breaks them.
     """
     from scipy.spatial import cKDTree
 
-    if not np.isfinite(pos).all():
-        return _nearest_dense(pos[None], max_peds)[0]
-    n, k = pos.shape[0], max_peds + TREE_SPARE  # k < n: smaller windows take the dense path
-    near = np.empty((n, max_peds - 1), dtype=np.int64)
-    pos64 = pos.astype(np.float64)
-    bound, cand = cKDTree(pos64).query(pos64, k=k)
-    d32 = _dense_distances(pos[cand], pos[:, None, :])[:, 0, :]  # (n, k): |pos[cand] - pos[target]|
+    lo, n = offsets[win], offsets[win + 1] - offsets[win]
+    first = np.cumsum(n) - n                               # each window's first entry in ``rows``
+    rows = np.repeat(lo - first, n) + np.arange(int(n.sum()))
+    local = np.repeat(np.arange(win.size), n)              # which of ``win`` each row is in
+    p = pos[rows]                                          # (R, 2) float32
+    p64 = p.astype(np.float64)
+    extent = np.maximum.reduceat(p64, first, axis=0) - np.minimum.reduceat(p64, first, axis=0)
+    # a power of two: i * sep is exact, so all points of a window share one z bit for bit
+    sep = 2.0 ** np.ceil(np.log2(2.0 * float(np.hypot(extent[:, 0], extent[:, 1]).max()) + 1.0))
+    points = np.column_stack([p64, local * sep])
+    k = max_peds + TREE_SPARE
+    # unbalanced, uncompacted: half the build time and a slightly faster query on such point sets
+    bound, cand = cKDTree(points, balanced_tree=False, compact_nodes=False).query(points, k=k)      # cand: indices into ``rows``
+    d32 = np.sqrt(np.square(p[cand, 0] - p[:, None, 0]) + np.square(p[cand, 1] - p[:, None, 1]))  # (R, k)
     rank = np.argsort(d32, axis=-1, kind="stable")
     ranked = np.take_along_axis(d32, rank, axis=-1)
-    certain = (np.diff(ranked[:, : max_peds + 1], axis=-1) > 0).all(axis=-1)
+    certain = (ranked[:, 1 : max_peds + 1] > ranked[:, :max_peds]).all(axis=-1)
     certain &= ranked[:, max_peds - 1] < bound[:, -1] * (1 - F32_DISTANCE_SLACK)
-    near[certain] = np.take_along_axis(cand[certain], rank[certain, 1:max_peds], axis=-1)
+    near = rows[np.take_along_axis(cand, rank[:, 1:max_peds], axis=-1)]
     unsure = np.flatnonzero(~certain)
-    if unsure.size:
-        order = np.argsort(_dense_distances(pos, pos[unsure]), axis=-1)  # the paper's rows
-        near[unsure] = order[:, 1:max_peds]
-    return near
+    for w in unique_sorted(local[unsure]):
+        # the paper's whole rows for this window's unsure targets
+        mine = unsure[local[unsure] == w]
+        peds = p[first[w] : first[w] + n[w]]
+        order = np.argsort(_dense_distances(peds, p[mine]), axis=-1)
+        near[mine] = rows[first[w] + order[:, 1:max_peds]]
+    return rows, near
 
 
 def shuffle_neighbours(members: np.ndarray, size: np.ndarray, seed: int) -> None:
