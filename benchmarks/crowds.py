@@ -2,6 +2,7 @@
 
     python benchmarks/crowds.py OUT --walkers 1280 --seconds 600 [--files 1] [--seed 0] [--side 60]
     python benchmarks/crowds.py OUT --density          # the figures of issue #30 (goal 3), timed
+    python benchmarks/crowds.py --prompts              # prompt sets per target: full sort vs k-d tree, by window size
 
 A crowd keeps ``walkers`` people alive at every instant: each of ``walkers`` slots holds one walker
 after another, each walking a straight line with a little noise for 40 to 120 samples (16 to 48 s)
@@ -18,6 +19,10 @@ x 600 s), runs ``trajprep ingest --spec``, ``export --phases test --variants met
 ``eval baselines`` on each as a user would (whole processes: wall time and peak RSS), then times
 windows, prompt sets, labels and record assembly in-process, and prints a markdown table with
 ``/proc/loadavg``.
+
+``--prompts`` times the two neighbour paths of :func:`trajprep.windows.prompt_sets` (the paper's full
+distance sort, the k-d tree) on windows of 16 to 1,024 walkers at the dense crowd's density, in CPU
+microseconds per target: where they cross is ``trajprep.windows.TREE_MIN_PEDS``.
 
 ``make_crowd`` is the library function (``tests/`` and other benchmarks import it).
 """
@@ -131,56 +136,108 @@ def loadavg() -> str:
     return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
-def timed(cmd: list[str]) -> tuple[float, int]:
-    """Wall seconds and peak RSS (MiB) of one trajprep command, run as a user runs it."""
+def timed(cmd: list[str]) -> tuple[float, int, float]:
+    """Wall seconds, peak RSS (MiB) and CPU seconds (user + system) of one trajprep command, run as
+    a user runs it. On a loaded machine the CPU seconds compare better than the wall time."""
     t0 = time.perf_counter()
     child = subprocess.Popen([sys.executable, "-m", "trajprep", *cmd], stdout=subprocess.DEVNULL)
     _, status, usage = os.wait4(child.pid, 0)  # this child's own rusage (RUSAGE_CHILDREN is a running max)
     child.returncode = os.waitstatus_to_exitcode(status)
     if child.returncode:
         raise SystemExit(f"trajprep {' '.join(cmd)}: exit {child.returncode}")
-    return time.perf_counter() - t0, usage.ru_maxrss // 1024
+    return time.perf_counter() - t0, usage.ru_maxrss // 1024, usage.ru_utime + usage.ru_stime
 
 
 def stage_times(store_root: Path) -> dict[str, float]:
-    """In-process seconds of the test phase's windows, prompt sets, labels and record assembly."""
+    """In-process wall and CPU seconds of the test phase's windows, prompt sets and labels."""
     from labels import compute_labels
     from trajprep.store import TrackStore
     from trajprep.windows import phase_prompts, phase_windows
 
     store = TrackStore.open(store_root)
-    t0 = time.perf_counter()
+    clocks = [(time.perf_counter(), time.process_time())]
     windows = phase_windows(store, "crowd-time", "crowd", "test")
-    t1 = time.perf_counter()
+    clocks.append((time.perf_counter(), time.process_time()))
     prompts = phase_prompts(windows, train=False)
-    t2 = time.perf_counter()
+    clocks.append((time.perf_counter(), time.process_time()))
     compute_labels(windows, prompts)
-    t3 = time.perf_counter()
-    return {"targets": windows.num_peds, "windows": t1 - t0, "prompt sets": t2 - t1, "labels": t3 - t2}
+    clocks.append((time.perf_counter(), time.process_time()))
+    out: dict[str, float] = {"targets": windows.num_peds, "mean walkers per window": float(windows.n_ped.mean())}
+    for name, (w0, c0), (w1, c1) in zip(("windows", "prompt sets", "labels"), clocks, clocks[1:]):
+        out[name], out[name + " cpu"] = w1 - w0, c1 - c0
+    return out
 
 
-def density(work: Path, cases: list[tuple[int, float]]) -> None:
-    rows = []
+def density(work: Path, cases: list[tuple[int, float]], repeat: int = 3) -> None:
+    """Ingest each crowd (a no-op when ``work`` already holds it), then export its test phase
+    ``repeat`` times, the crowds alternating so that both see the same load; medians."""
+    stores, made = [], []
     for walkers, seconds in cases:
         d = work / f"c{walkers}x{seconds:g}"
         crowd = make_crowd(d / "data", walkers, seconds)
-        store, corpus = d / "store", d / "corpus"
-        ingest = timed(["ingest", "--spec", str(crowd.spec), "--data", str(d / "data"), "--out", str(store)])
-        load_e = loadavg()
-        export = timed(["export", "--store", str(store), "--split", "crowd-time", "--phases", "test",
-                        "--variants", "meter-nocontext", "--out", str(corpus), "--quiet"])
-        base = timed(["eval", "baselines", "--store", str(store), "--split", "crowd-time"])
-        st = stage_times(store)
-        rows.append((walkers, seconds, crowd.rows, st, ingest, export, base, load_e))
-    print("| walkers alive × seconds | rows | test targets | ingest | export test | µs / target | baselines | windows | prompt sets | labels | load (1/5/15 min) |")
-    print("|---|---:|---:|---|---|---:|---|---:|---:|---:|---|")
-    for walkers, seconds, n, st, ingest, export, base, load_e in rows:
-        per = export[0] / st["targets"] * 1e6
-        print(f"| {walkers:,} × {seconds:,g} | {n:,} | {st['targets']:,} | {ingest[0]:.2f} s, {ingest[1]:,} MiB | {export[0]:.2f} s, {export[1]:,} MiB "
-              f"| {per:.1f} | {base[0]:.2f} s | {st['windows']:.2f} s | {st['prompt sets']:.2f} s | {st['labels']:.2f} s | {load_e} |")
+        ingest = timed(["ingest", "--spec", str(crowd.spec), "--data", str(d / "data"), "--out", str(d / "store")])
+        stores.append(d)
+        made.append((crowd, ingest))
+    exports: list[list[tuple[float, int, float]]] = [[] for _ in cases]
+    loads = []
+    for r in range(repeat):
+        for i, d in enumerate(stores):
+            corpus = d / f"corpus-{r}"
+            loads.append(loadavg())
+            exports[i].append(timed(["export", "--store", str(d / "store"), "--split", "crowd-time", "--phases", "test",
+                                     "--variants", "meter-nocontext", "--out", str(corpus), "--quiet"]))
+            subprocess.run(["rm", "-rf", str(corpus)], check=True)  # the corpus this run wrote
+    rows = []
+    for (walkers, seconds), d, (crowd, ingest), ex in zip(cases, stores, made, exports):
+        base = timed(["eval", "baselines", "--store", str(d / "store"), "--split", "crowd-time"])
+        st = stage_times(d / "store")
+        wall = float(np.median([e[0] for e in ex]))
+        cpu = float(np.median([e[2] for e in ex]))
+        rss = max(e[1] for e in ex)
+        rows.append((walkers, seconds, crowd.rows, st, ingest, wall, cpu, rss, base))
+    print(f"export medians of {repeat}, crowds alternating; load (1/5/15 min) before each export: {'; '.join(loads)}\n")
+    print("| walkers alive × seconds | rows | test targets | walkers / window | ingest | export test: wall, CPU, peak RSS | µs / target wall, CPU "
+          "| baselines | windows | prompt sets | labels (wall / CPU) |")
+    print("|---|---:|---:|---:|---|---|---|---|---|---|---|")
+    for walkers, seconds, n, st, ingest, wall, cpu, rss, base in rows:
+        t = st["targets"]
+        print(f"| {walkers:,} × {seconds:,g} | {n:,} | {t:,} | {st['mean walkers per window']:.0f} | {ingest[0]:.2f} s, {ingest[1]:,} MiB "
+              f"| {wall:.2f} s, {cpu:.2f} s, {rss:,} MiB | {wall / t * 1e6:.1f}, {cpu / t * 1e6:.1f} | {base[0]:.2f} s "
+              f"| {st['windows']:.2f} / {st['windows cpu']:.2f} s | {st['prompt sets']:.2f} / {st['prompt sets cpu']:.2f} s "
+              f"| {st['labels']:.2f} / {st['labels cpu']:.2f} s |")
     if len(rows) == 2:
-        per = [r[5][0] / r[3]["targets"] for r in rows]
-        print(f"\nexport per target, dense / sparse: {per[1] / per[0]:.2f}x (goal <= 1.5x)")
+        (_, _, _, s0, _, w0, c0, *_), (_, _, _, s1, _, w1, c1, *_) = rows
+        t0, t1 = s0["targets"], s1["targets"]
+        print(f"\nexport per target, dense / sparse: wall {(w1 / t1) / (w0 / t0):.2f}x, CPU {(c1 / t1) / (c0 / t0):.2f}x (goal <= 1.5x); load now {loadavg()}")
+
+
+def prompt_paths(sizes: tuple[int, ...] = (16, 32, 48, 64, 96, 128, 256, 1024), targets: int = 60_000, repeat: int = 3) -> None:
+    """CPU µs per target of the full-sort and the k-d tree prompt sets, by window size (best of ``repeat``)."""
+    from trajprep import windows as tw
+
+    rng = np.random.default_rng(0)
+    print(f"load {loadavg()}")
+    print("| walkers per window | full sort µs / target | k-d tree µs / target |")
+    print("|---:|---:|---:|")
+    for n in sizes:
+        count = max(1, targets // n)
+        side = 60.0 * np.sqrt(n / 1280)  # the dense crowd's 1,280 walkers per 60 x 60 m
+        pos = np.round(rng.uniform(0, side, size=(count * n, 2)), 2).astype(np.float32)
+        offsets = np.arange(count + 1, dtype=np.int64) * n
+        paths = {
+            "dense": lambda: tw._nearest_dense(pos.reshape(count, n, 2), tw.MAX_PROMPT_PEDS),
+            "tree": lambda: tw._nearest_tree(pos, offsets, np.arange(count), tw.MAX_PROMPT_PEDS),
+        }
+        best = {}
+        for name, run in paths.items():
+            times = []
+            for _ in range(repeat):
+                t0 = time.process_time()
+                run()
+                times.append(time.process_time() - t0)
+            best[name] = min(times) / (count * n) * 1e6
+        print(f"| {n:,} | {best['dense']:.2f} | {best['tree']:.2f} |")
+    print(f"TREE_MIN_PEDS = {tw.TREE_MIN_PEDS}; load {loadavg()}")
 
 
 def main() -> None:
@@ -192,10 +249,19 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--side", type=float, default=60.0, help="side of the square the crowd walks in, metres")
     parser.add_argument("--density", action="store_true", help="time the issue's sparse and dense crowds end to end")
+    parser.add_argument("--repeat", type=int, default=3, help="--density: exports per crowd (medians)")
+    parser.add_argument("--prompts", action="store_true", help="time the full-sort and k-d tree prompt sets by window size")
     args = parser.parse_args()
+    if args.prompts:
+        prompt_paths()
+        return
     if args.density:
-        with tempfile.TemporaryDirectory(dir=args.out) as tmp:
-            density(Path(tmp), [(20, 38_400.0), (1_280, 600.0)])
+        cases = [(20, 38_400.0), (1_280, 600.0)]
+        if args.out is not None:  # kept: a second run re-uses the stores (ingest is then a no-op)
+            density(args.out, cases, args.repeat)
+            return
+        with tempfile.TemporaryDirectory() as tmp:
+            density(Path(tmp), cases, args.repeat)
         return
     if args.out is None:
         parser.error("OUT is required without --density")

@@ -312,7 +312,7 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
 
 # Windows of at least this many pedestrians take their neighbour candidates from the k-d tree; below
 # it the whole distance matrix costs less per target (benchmarks/crowds.py --prompts measures both).
-TREE_MIN_PEDS = 64
+TREE_MIN_PEDS = 80
 # Candidates the tree returns per target beyond the max_peds ranks the prompt set needs: one, the
 # next rank, which must be strictly farther (more spares cost ~10 % more query time each and spare
 # only the rare target whose next distances agree to 1e-6).
