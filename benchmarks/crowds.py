@@ -175,7 +175,12 @@ def density(work: Path, cases: list[tuple[int, float]], repeat: int = 3) -> None
     for walkers, seconds in cases:
         d = work / f"c{walkers}x{seconds:g}"
         crowd = make_crowd(d / "data", walkers, seconds)
-        ingest = timed(["ingest", "--spec", str(crowd.spec), "--data", str(d / "data"), "--out", str(d / "store")])
+        if (d / "store" / "manifest.json").exists():
+            # a store this benchmark built before: its ingest time is not measured again (a no-op
+            # re-ingest still hashes the inputs)
+            ingest = (float("nan"), 0, float("nan"))
+        else:
+            ingest = timed(["ingest", "--spec", str(crowd.spec), "--data", str(d / "data"), "--out", str(d / "store")])
         stores.append(d)
         made.append((crowd, ingest))
     exports: list[list[tuple[float, int, float]]] = [[] for _ in cases]
@@ -201,7 +206,8 @@ def density(work: Path, cases: list[tuple[int, float]], repeat: int = 3) -> None
     print("|---|---:|---:|---:|---|---|---|---|---|---|---|")
     for walkers, seconds, n, st, ingest, wall, cpu, rss, base in rows:
         t = st["targets"]
-        print(f"| {walkers:,} × {seconds:,g} | {n:,} | {t:,} | {st['mean walkers per window']:.0f} | {ingest[0]:.2f} s, {ingest[1]:,} MiB "
+        ing = "store re-used" if ingest[0] != ingest[0] else f"{ingest[0]:.2f} s, {ingest[1]:,} MiB"
+        print(f"| {walkers:,} × {seconds:,g} | {n:,} | {t:,} | {st['mean walkers per window']:.0f} | {ing} "
               f"| {wall:.2f} s, {cpu:.2f} s, {rss:,} MiB | {wall / t * 1e6:.1f}, {cpu / t * 1e6:.1f} | {base[0]:.2f} s "
               f"| {st['windows']:.2f} / {st['windows cpu']:.2f} s | {st['prompt sets']:.2f} / {st['prompt sets cpu']:.2f} s "
               f"| {st['labels']:.2f} / {st['labels cpu']:.2f} s |")
