@@ -3,6 +3,7 @@
     python benchmarks/crowds.py OUT --walkers 1280 --seconds 600 [--files 1] [--seed 0] [--side 60]
     python benchmarks/crowds.py OUT --density          # the figures of issue #30 (goal 3), timed
     python benchmarks/crowds.py --prompts              # prompt sets per target: full sort vs k-d tree, by window size
+    python benchmarks/crowds.py [TMP] --scale 1,4,16,64    # goal 2: 781,250 x N rows through ingest, label, export
 
 A crowd keeps ``walkers`` people alive at every instant: each of ``walkers`` slots holds one walker
 after another, each walking a straight line with a little noise for 40 to 120 samples (16 to 48 s)
@@ -35,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,9 +59,8 @@ class Crowd:
     walkers_total: int  # distinct ids
 
 
-def crowd_rows(walkers: int, frames: int, *, seed: int = 0, side: float = 60.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(frame, id, xy) of a crowd of ``walkers`` alive at each of ``frames`` samples, in (frame, id) order."""
-    rng = np.random.default_rng(seed)
+def _lives(walkers: int, frames: int, rng: np.random.Generator, side: float) -> tuple[np.ndarray, ...]:
+    """(start, end, speed, heading, origin) of every walker's life, ids in (slot, life) order."""
     # lives per slot: enough to cover the frames (each at least MIN_LIFE long)
     per_slot = frames // MIN_LIFE + 2
     life = rng.integers(MIN_LIFE, MAX_LIFE + 1, size=(walkers, per_slot))
@@ -70,20 +71,48 @@ def crowd_rows(walkers: int, frames: int, *, seed: int = 0, side: float = 60.0) 
     slot, k = np.nonzero(alive)
     start, end = np.maximum(start[slot, k], 0), np.minimum(end[slot, k], frames)
     n_life = slot.size
-    ids = np.arange(n_life, dtype=np.int64)  # one id per life, numbered in (slot, life) order
-    length = end - start
     speed = rng.normal(1.3, 0.25, size=n_life).clip(0.1, 2.5) / RATE_HZ  # metres per sample
     heading = rng.uniform(-np.pi, np.pi, size=n_life)
     origin = rng.uniform(0.0, side, size=(n_life, 2))
-    # rows of every life: sample index within the life
-    row_life = np.repeat(np.arange(n_life), length)
-    step = np.arange(row_life.size) - np.repeat(np.cumsum(length) - length, length)
+    return start, end, speed, heading, origin
+
+
+def _rows(lives: tuple[np.ndarray, ...], which: np.ndarray, lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(frame, id, xy) of lives ``which`` over frames ``lo:hi`` (each), in (frame, id) order."""
+    start, _, speed, heading, origin = lives
+    length = hi - lo
+    row_life = np.repeat(which, length)
+    # sample index within the life
+    step = np.repeat(lo - start[which], length) + np.arange(row_life.size) - np.repeat(np.cumsum(length) - length, length)
     direction = np.stack([np.cos(heading), np.sin(heading)], axis=1)
     xy = origin[row_life] + (step * speed[row_life])[:, None] * direction[row_life]
     xy += rng.normal(0.0, 0.03, size=xy.shape)
     frame = start[row_life] + step
-    order = np.lexsort((ids[row_life], frame))
-    return frame[order].astype(np.int64), ids[row_life][order], np.round(xy[order], 2)
+    order = np.lexsort((row_life, frame))
+    return frame[order].astype(np.int64), row_life[order].astype(np.int64), np.round(xy[order], 2)
+
+
+def crowd_rows(walkers: int, frames: int, *, seed: int = 0, side: float = 60.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(frame, id, xy) of a crowd of ``walkers`` alive at each of ``frames`` samples, in (frame, id) order."""
+    rng = np.random.default_rng(seed)
+    lives = _lives(walkers, frames, rng, side)
+    start, end = lives[0], lives[1]
+    return _rows(lives, np.arange(start.size), start, end, rng)
+
+
+def crowd_chunks(walkers: int, frames: int, cuts: np.ndarray, *, seed: int = 0, side: float = 60.0) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The rows of a crowd like :func:`crowd_rows`'s (same lives and ids; other noise draws), one
+    frame range ``cuts[c] : cuts[c + 1]`` at a time, so a crowd of any size is written in bounded
+    memory (~100 bytes per row of a range)."""
+    rng = np.random.default_rng(seed)
+    lives = _lives(walkers, frames, rng, side)
+    start, end = lives[0], lives[1]
+    by_start = np.argsort(start, kind="stable")
+    for c, (f0, f1) in enumerate(zip(cuts[:-1], cuts[1:])):
+        # lives that start before f1 (a prefix of by_start) and end after f0
+        first = by_start[: np.searchsorted(start[by_start], f1)]
+        which = np.sort(first[end[first] > f0])
+        yield _rows(lives, which, np.maximum(start[which], f0), np.minimum(end[which], f1), np.random.default_rng([seed, 1, c]))
 
 
 SPEC = """# benchmarks/crowds.py: a synthetic crowd of {walkers} walkers alive at once, {seconds:g} s at 2.5 Hz
@@ -112,23 +141,47 @@ ratios = [0.6, 0.2, 0.2]
 """
 
 
-def make_crowd(out: Path, walkers: int, seconds: float, *, files: int = 1, seed: int = 0, side: float = 60.0) -> Crowd:
-    """Write the crowd's CSV files ``OUT/crowd-NNNN.csv`` and its spec ``OUT/crowd.toml``."""
+def make_crowd(out: Path, walkers: int, seconds: float, *, files: int = 1, seed: int = 0, side: float = 60.0,
+               chunk_frames: int | None = None) -> Crowd:
+    """Write the crowd's CSV files ``OUT/crowd-NNNN.csv`` (consecutive frame ranges) and its spec
+    ``OUT/crowd.toml``. With ``chunk_frames`` the rows are made and appended that many frames at a
+    time (:func:`crowd_chunks`: any size in bounded memory, other noise than the default's)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     frames = int(round(seconds * RATE_HZ))
-    frame, ids, xy = crowd_rows(walkers, frames, seed=seed, side=side)
-    cuts = np.searchsorted(frame, np.linspace(0, frames, files + 1).round().astype(np.int64))
-    paths = []
-    for i in range(files):
-        lo, hi = cuts[i], cuts[i + 1]
-        path = out / f"crowd-{i:04d}.csv"
-        table = pl.DataFrame({"frame": frame[lo:hi], "id": ids[lo:hi], "x": xy[lo:hi, 0], "y": xy[lo:hi, 1]})
-        table.write_csv(path, float_precision=2)
-        paths.append(path)
+    file_cuts = np.linspace(0, frames, files + 1).round().astype(np.int64)
+    paths = [out / f"crowd-{i:04d}.csv" for i in range(files)]
+    rows, ids_seen = 0, 0
+    if chunk_frames is None:
+        frame, ids, xy = crowd_rows(walkers, frames, seed=seed, side=side)
+        cuts = np.searchsorted(frame, file_cuts)
+        for i, path in enumerate(paths):
+            lo, hi = cuts[i], cuts[i + 1]
+            pl.DataFrame({"frame": frame[lo:hi], "id": ids[lo:hi], "x": xy[lo:hi, 0], "y": xy[lo:hi, 1]}).write_csv(path, float_precision=2)
+        rows, ids_seen = int(frame.size), int(np.unique(ids).size)
+    else:
+        cuts = np.union1d(file_cuts, np.arange(0, frames, chunk_frames))
+        file_of = np.searchsorted(file_cuts, cuts[:-1], side="right") - 1  # the file each range goes to
+        handles = {}
+        try:
+            for c, (frame, ids, xy) in enumerate(crowd_chunks(walkers, frames, cuts, seed=seed, side=side)):
+                i = int(file_of[c])
+                first = i not in handles
+                if first:
+                    handles[i] = open(paths[i], "wb")
+                table = pl.DataFrame({"frame": frame, "id": ids, "x": xy[:, 0], "y": xy[:, 1]})
+                table.write_csv(handles[i], include_header=first, float_precision=2)
+                rows += int(frame.size)
+                ids_seen = max(ids_seen, int(ids.max()) + 1 if ids.size else 0)
+        finally:
+            for h in handles.values():
+                h.close()
+        for path in paths:  # a file whose frame range held no row still gets its header
+            if not path.exists():
+                pl.DataFrame({"frame": [], "id": [], "x": [], "y": []}, schema={"frame": pl.Int64, "id": pl.Int64, "x": pl.Float64, "y": pl.Float64}).write_csv(path)
     spec = out / "crowd.toml"
     spec.write_text(SPEC.format(walkers=walkers, seconds=seconds))
-    return Crowd(spec, paths, int(frame.size), int(np.unique(ids).size))
+    return Crowd(spec, paths, rows, ids_seen)
 
 
 def loadavg() -> str:
@@ -246,18 +299,62 @@ def prompt_paths(sizes: tuple[int, ...] = (16, 32, 48, 64, 96, 128, 256, 1024), 
     print(f"TREE_MIN_PEDS = {tw.TREE_MIN_PEDS}; load {loadavg()}")
 
 
+SCALE_BASE_ROWS = 50_000_000 // 64  # goal 2's 64x is the 50 M-row dataset
+
+
+def scale(work: Path, factors: list[int], layouts: list[str], walkers: int = 20) -> None:
+    """Goal 2's table: a ``walkers`` crowd of ``SCALE_BASE_ROWS`` x factor rows, as many files (one per
+    ~781 k rows) or one big file, through ingest, label (train phase: the largest) and export
+    (test phase) as a user runs them; wall, CPU and peak RSS of each process."""
+    print(f"load before: {loadavg()}")
+    print("| rows | layout | files | generate | ingest: wall, CPU, peak RSS | label train: wall, CPU, peak RSS | export test: wall, CPU, peak RSS | load after |")
+    print("|---:|---|---:|---|---|---|---|---|")
+    for factor in factors:
+        rows = SCALE_BASE_ROWS * factor
+        seconds = rows / (walkers * RATE_HZ)
+        for layout in layouts:
+            d = work / f"x{factor}-{layout}"
+            files = factor if layout == "many" else 1
+            t0 = time.perf_counter()
+            crowd = make_crowd(d / "data", walkers, seconds, files=files, chunk_frames=100_000)
+            gen = time.perf_counter() - t0
+            store = d / "store"
+            cells = []
+            for cmd in (["ingest", "--spec", str(crowd.spec), "--data", str(d / "data"), "--out", str(store)],
+                        ["label", "--store", str(store), "--split", "crowd-time", "--phases", "train"],
+                        ["export", "--store", str(store), "--split", "crowd-time", "--phases", "test",
+                         "--variants", "meter-nocontext", "--out", str(d / "corpus"), "--quiet"]):
+                try:
+                    wall, rss, cpu = timed(cmd)
+                    cells.append(f"{wall:.1f} s, {cpu:.1f} s, {rss:,} MiB")
+                except SystemExit as exc:  # a stage that fails (memory) ends this size's row
+                    cells.append(f"failed: {exc}")
+                    break
+            cells += ["-"] * (3 - len(cells))
+            print(f"| {crowd.rows:,} | {layout} | {files} | {gen:.1f} s | {' | '.join(cells)} | {loadavg()} |", flush=True)
+            subprocess.run(["rm", "-rf", str(d)], check=True)  # the data, store and corpus this run made
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path, nargs="?", default=None, help="folder for the CSV files and crowd.toml")
     parser.add_argument("--walkers", type=int, default=20)
     parser.add_argument("--seconds", type=float, default=600.0)
     parser.add_argument("--files", type=int, default=1)
+    parser.add_argument("--chunk-frames", type=int, default=None, help="make and append the rows this many frames at a time (any size in bounded memory)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--side", type=float, default=60.0, help="side of the square the crowd walks in, metres")
     parser.add_argument("--density", action="store_true", help="time the issue's sparse and dense crowds end to end")
     parser.add_argument("--repeat", type=int, default=3, help="--density: exports per crowd (medians)")
     parser.add_argument("--prompts", action="store_true", help="time the full-sort and k-d tree prompt sets by window size")
+    parser.add_argument("--scale", default=None, metavar="1,4,16,64", help="goal 2: crowds of 781,250 x these rows through ingest, label, export")
+    parser.add_argument("--layouts", default="many,one", help="--scale: many files, one big file, or both")
     args = parser.parse_args()
+    if args.scale:
+        factors, layouts = [int(f) for f in args.scale.split(",")], args.layouts.split(",")
+        with tempfile.TemporaryDirectory(dir=args.out) as tmp:
+            scale(Path(tmp), factors, layouts)
+        return
     if args.prompts:
         prompt_paths()
         return
@@ -271,7 +368,7 @@ def main() -> None:
         return
     if args.out is None:
         parser.error("OUT is required without --density")
-    crowd = make_crowd(args.out, args.walkers, args.seconds, files=args.files, seed=args.seed, side=args.side)
+    crowd = make_crowd(args.out, args.walkers, args.seconds, files=args.files, seed=args.seed, side=args.side, chunk_frames=args.chunk_frames)
     print(f"{crowd.rows:,} rows, {crowd.walkers_total:,} walkers, {len(crowd.files)} files; spec {crowd.spec}")
 
 
