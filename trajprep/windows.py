@@ -287,8 +287,7 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
     tree = n_ped >= max(TREE_MIN_PEDS, max_peds + TREE_SPARE + 1)
     if tree.any():
         # a window with a non-finite position keeps the paper's sort (NaN last), not a tree over it
-        finite = np.isfinite(last_obs).all(axis=1)
-        tree &= np.logical_and.reduceat(finite, starts) if P else tree
+        tree[windows.window_index[~np.isfinite(last_obs).all(axis=1)]] = False
     for n in unique_sorted(n_ped[~tree]):
         win = np.flatnonzero((n_ped == n) & ~tree)
         peds = starts[win][:, None] + np.arange(n)[None, :]  # (Wn, n) rows of each window
