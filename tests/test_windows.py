@@ -90,9 +90,11 @@ def _all_dense(monkeypatch: pytest.MonkeyPatch, w, **kw):
 
 
 def _all_tree(monkeypatch: pytest.MonkeyPatch, w, **kw):
-    """The prompt sets with every window big enough for it (> max_peds + TREE_SPARE) on the k-d tree path."""
+    """The prompt sets with every window big enough for it (> max_peds + TREE_SPARE) on the k-d tree
+    path, the full-sort fallback in blocks of a few rows (as a huge window's would be)."""
     with monkeypatch.context() as m:
         m.setattr(windows_module, "TREE_MIN_PEDS", 1)
+        m.setattr(windows_module, "FALLBACK_BLOCK", 500)
         return prompt_sets(w, **kw)
 
 

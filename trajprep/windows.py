@@ -320,6 +320,8 @@ TREE_SPARE = 1
 # with a wide margin: a candidate set is certain when every other pedestrian's float64 distance,
 # shrunk by it, still exceeds the last rank's float32 distance.
 F32_DISTANCE_SLACK = 1e-6
+# Distances per block of fallback rows (float32 + int64 argsort: ~50 MB)
+FALLBACK_BLOCK = 1 << 22
 
 
 def _dense_distances(pos: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -379,13 +381,16 @@ def _nearest_tree(pos: np.ndarray, offsets: np.ndarray, win: np.ndarray, max_ped
     certain = (ranked[:, 1 : max_peds + 1] > ranked[:, :max_peds]).all(axis=-1)
     certain &= ranked[:, max_peds - 1] < bound[:, -1] * (1 - F32_DISTANCE_SLACK)
     near = rows[np.take_along_axis(cand, rank[:, 1:max_peds], axis=-1)]
-    unsure = np.flatnonzero(~certain)
-    for w in unique_sorted(local[unsure]):
-        # the paper's whole rows for this window's unsure targets
-        mine = unsure[local[unsure] == w]
+    unsure = np.flatnonzero(~certain)  # ascending, so each window's unsure targets are one run
+    groups = np.flatnonzero(np.diff(local[unsure])) + 1
+    for mine in np.split(unsure, groups) if unsure.size else ():
+        # the paper's whole rows for this window's unsure targets, a block of rows at a time (a
+        # window where every target ties costs the full sort, but not its whole matrix at once)
+        w = local[mine[0]]
         peds = p[first[w] : first[w] + n[w]]
-        order = np.argsort(_dense_distances(peds, p[mine]), axis=-1)
-        near[mine] = rows[first[w] + order[:, 1:max_peds]]
+        for block in np.array_split(mine, -(-mine.size * int(n[w]) // FALLBACK_BLOCK)):
+            order = np.argsort(_dense_distances(peds, p[block]), axis=-1)
+            near[block] = rows[first[w] + order[:, 1:max_peds]]
     return rows, near
 
 
