@@ -247,14 +247,52 @@ LABELERS: tuple[tuple[str, Labeler], ...] = (
 )
 
 
+# Targets per labeler call. A label depends only on its target's prompt set, whose members are in
+# the target's own window, so a phase cut at window starts into blocks of about this many targets
+# gives the same codes, and a labeler's gathers ((K, 5, 20, 2) float32 and its distance arrays,
+# ~1.4 kB per target) stay bounded instead of growing with the phase (1.2 GB for 878 k targets).
+LABEL_BLOCK = 1 << 16
+
+
+def label_blocks(window_index: np.ndarray, block: int = LABEL_BLOCK) -> list[tuple[int, int]]:
+    """(start, stop) target ranges of about ``block`` targets each, cut only at window starts; the
+    last range is merged into the one before when it would be shorter than half a block."""
+    P = int(window_index.shape[0])
+    if P <= block:
+        return [(0, P)]
+    starts = np.flatnonzero(np.concatenate([[True], window_index[1:] != window_index[:-1]]))
+    cuts = [0]
+    while True:
+        i = int(np.searchsorted(starts, cuts[-1] + block))
+        if i >= starts.size:
+            break
+        cuts.append(int(starts[i]))
+    if len(cuts) > 1 and P - cuts[-1] < block // 2:
+        cuts.pop()
+    return list(zip(cuts, cuts[1:] + [P]))
+
+
+def _block_input(x: LabelInput, start: int, stop: int) -> LabelInput:
+    """The labelers' input for targets ``start:stop`` (whole windows), members renumbered from 0."""
+    members = x.members[start:stop]
+    return LabelInput(x.traj[start:stop], x.obs_len, np.where(members >= 0, members - start, members), x.size[start:stop])
+
+
 def compute_labels(
     windows: WindowArrays,
     prompts: PromptArrays,
     profile: str | LabelThresholds = "lmtraj",
     labelers: tuple[tuple[str, Labeler], ...] = LABELERS,
 ) -> Labels:
-    """The labels of every target of ``windows`` on its prompt set, with ``profile``'s thresholds."""
+    """The labels of every target of ``windows`` on its prompt set, with ``profile``'s thresholds
+    (the labelers run on blocks of whole windows, :func:`label_blocks`)."""
     th = get_profile(profile)
     check_prompts(windows, prompts)
     x = LabelInput(np.ascontiguousarray(windows.traj, dtype=np.float32), int(windows.obs_len), prompts.members, prompts.size)
-    return Labels(destination=x.traj[:, -1, :].copy(), codes={name: labeler(x, th) for name, labeler in labelers})
+    blocks = label_blocks(np.asarray(windows.window_index), LABEL_BLOCK)
+    if len(blocks) == 1:
+        codes = {name: labeler(x, th) for name, labeler in labelers}
+    else:
+        parts = [_block_input(x, start, stop) for start, stop in blocks]
+        codes = {name: np.concatenate([labeler(part, th) for part in parts]) for name, labeler in labelers}
+    return Labels(destination=x.traj[:, -1, :].copy(), codes=codes)

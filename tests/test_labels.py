@@ -373,6 +373,44 @@ def test_labels_are_per_target_whatever_the_batch() -> None:
             assert getattr(alone, name).tolist() == getattr(whole, name)[a:b].tolist()
 
 
+@pytest.mark.parametrize("fold", ["univ", "hotel"])
+def test_blocks_of_windows_give_the_phase_labels(eth_ucy_store: Path, fold: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The labelers run on blocks of whole windows (bounded memory): on a real train phase with its
+    shuffled prompt sets, blocks of ~500 and ~497 targets give every code and destination of both
+    profiles bit for bit as one call over the whole phase."""
+    import labels.core as core
+
+    w = phase_windows(TrackStore.open(eth_ucy_store), "leave-one-out", fold, "train")
+    ps = prompt_sets(w, shuffle_seed=0)
+    for profile in BOTH:
+        monkeypatch.setattr(core, "LABEL_BLOCK", 10**9)
+        whole = compute_labels(w, ps, profile)
+        for block in (500, 497):
+            monkeypatch.setattr(core, "LABEL_BLOCK", block)
+            assert len(core.label_blocks(w.window_index, block)) > 5
+            blocked = compute_labels(w, ps, profile)
+            assert np.array_equal(blocked.destination, whole.destination)
+            assert all(np.array_equal(blocked.codes[k], whole.codes[k]) for k in whole.codes), (profile, block)
+
+
+def test_label_blocks_cut_at_window_starts() -> None:
+    """Blocks cover every target once, in order, cut only where a window starts (so a window larger
+    than a block is one block), none shorter than half a block (a short last one is merged)."""
+    from labels.core import label_blocks
+
+    window_index = np.repeat(np.arange(8), [3, 5, 1, 40, 2, 2, 7, 4])
+    starts = set(np.flatnonzero(np.diff(window_index, prepend=-1)).tolist())
+    for block in (1, 4, 10, 30, 64, 1000):
+        blocks = label_blocks(window_index, block)
+        assert blocks[0][0] == 0 and blocks[-1][1] == window_index.size
+        assert all(a < b and b == c for (a, b), (c, _) in zip(blocks, blocks[1:] + [(window_index.size, None)]))
+        assert all(a in starts for a, _ in blocks)
+        assert all(b - a >= min(block // 2, window_index.size) for a, b in blocks)
+    # the first window start at or after each block's start + 10; the last 4 targets join the block before
+    assert label_blocks(window_index, 10) == [(0, 49), (49, 64)]
+    assert label_blocks(window_index, 4) == [(0, 8), (8, 49), (49, 53), (53, 60), (60, 64)]
+
+
 def test_bad_inputs_raise_typed_errors() -> None:
     w = scene(walk(0, 0, 0.5, 0), walk(0, 1, 0.5, 0))
     good = in_order(w)
