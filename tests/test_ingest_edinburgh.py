@@ -21,7 +21,9 @@ from trajprep.store import TrackStore
 
 DAY_FILES = {"01Jul": "tracks.01Jul.txt", "01Aug": "tracks.01Aug.txt"}
 REPEATED = {"01Jul": 92, "01Aug": 13}
-SPLIT_TRACKS = {"01Jul": 97, "01Aug": 4}  # tracks cut at a gap over 0.8 s
+# tracks stored as two agents or more (97 and 4 are cut at a gap over 0.8 s; 10 of 01Jul's keep one
+# piece with an instant on the 0.4 s grid)
+SPLIT_TRACKS = {"01Jul": 87, "01Aug": 4}
 
 
 @pytest.fixture(scope="module")
@@ -91,26 +93,28 @@ def test_independent_parse_of_a_sample(store: TrackStore, data_root: Path) -> No
 
 
 def test_counts_grid_and_metadata(store: TrackStore) -> None:
-    """Two scenes; every time an exact multiple of 0.4 s, its frame the native frame rounded (strictly
-    increasing per agent); the resampling recorded in the scene metadata."""
+    """Two scenes; every time an exact multiple of 0.4 s on the track convention's 45 Hz clock
+    (time_s = frame / 45, rows of an agent 18 ticks apart); the resampling, the clock and the cut
+    tracks recorded in the scene metadata."""
     expected = {"01Jul": (1262, 1355, 31957, 111230), "01Aug": (146, 150, 6312, 22195)}
     for day, (tracks, agents, rows, raw) in expected.items():
         meta = store.scene("edinburgh", day, "all")
-        assert (meta.agents, meta.rows, meta.native_fps, meta.units, meta.image_path) == (agents, rows, 9.0, "m", None)
+        assert (meta.agents, meta.rows, meta.native_fps, meta.units, meta.image_path) == (agents, rows, 45.0, "m", None)
         r = meta.metadata["resampling"]
         assert r == {
             "method": "linear", "native_step_s": 1 / 9, "step_s": 0.4, "max_gap_s": 0.8,
-            "rows_in": raw - REPEATED[day], "rows_out": rows, "frame": "native frame of each instant, rounded",
-            "split_tracks": SPLIT_TRACKS[day],
+            "rows_in": raw - REPEATED[day], "rows_out": rows,
         }
+        assert meta.metadata["split_tracks"] == SPLIT_TRACKS[day] and meta.frame_step == 18
+        assert meta.metadata["frame_clock"] == {"hz": 45.0, "source_fps": 9.0, "ticks_per_source_frame": 5, "source_frame": "frame / 5"}
         assert meta.metadata["tracks"] == tracks and meta.metadata["agent_id"].startswith("track * 1000 + piece")
         assert meta.metadata["repeated_frames_dropped"] == REPEATED[day] and meta.sample_step_s == 0.4
         t = store.tracks("edinburgh", day, "all")
         k = t["time_s"].to_numpy() / 0.4
         assert np.abs(k - np.round(k)).max() < 1e-9
-        assert (t["frame"].to_numpy() == np.floor(np.round(k) * 3.6 + 0.5)).all()
+        assert (t["frame"].to_numpy() == np.round(k) * 18).all() and np.array_equal(t["time_s"].to_numpy(), t["frame"].to_numpy() / 45.0)
         steps = t.sort(["agent_id", "time_s"]).select(pl.col("frame").diff().over("agent_id").drop_nulls())["frame"]
-        assert steps.min() >= 3 and t["px"].null_count() == t.height
+        assert steps.unique().to_list() == [18] and t["px"].null_count() == t.height
         gaps = t.sort(["agent_id", "time_s"]).select(pl.col("time_s").diff().over("agent_id").drop_nulls())["time_s"]
         assert gaps.max() < 0.4 + 1e-9  # an agent is one piece: every step is one 0.4 s step
 

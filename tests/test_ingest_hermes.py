@@ -36,7 +36,8 @@ def plain_rows(path: Path) -> dict[int, list[tuple[int, float, float]]]:
 
 
 def plain_grid(rows: list[tuple[int, float, float]]) -> list[tuple[float, int, float, float]]:
-    """(time, rounded frame, x m, y m) at every k * 0.4 s inside the track (frame 6.4 k), linear."""
+    """(time, frame, x m, y m) at every k * 0.4 s inside the track (recording frame 6.4 k, frame 32 k of
+    the store's 80 Hz clock), linear."""
     rows = sorted(rows)
     frames = [r[0] for r in rows]
     out = []
@@ -45,7 +46,7 @@ def plain_grid(rows: list[tuple[int, float, float]]) -> list[tuple[float, int, f
         i = bisect.bisect_right(frames, f + 1e-9) - 1
         j = min(i + 1, len(rows) - 1)
         w = 0.0 if j == i else (f - frames[i]) / (frames[j] - frames[i])
-        out.append((0.4 * k, int(f + 0.5), (rows[i][1] + w * (rows[j][1] - rows[i][1])) / 100, (rows[i][2] + w * (rows[j][2] - rows[i][2])) / 100))
+        out.append((0.4 * k, 32 * k, (rows[i][1] + w * (rows[j][1] - rows[i][1])) / 100, (rows[i][2] + w * (rows[j][2] - rows[i][2])) / 100))
     return out
 
 
@@ -97,19 +98,22 @@ def test_every_run_file_against_an_independent_read(store: TrackStore, data_root
 
 def test_counts_grid_and_metadata(store: TrackStore) -> None:
     """48 runs (25 1D, 23 2D), 8,972 pedestrians, 347,694 rows; 16 fps resampled linearly at exactly
-    0.4 s (frames 6 or 7 apart), recorded in each scene's metadata; no pixels."""
+    0.4 s on the track convention's 80 Hz clock (time_s = frame / 80, rows of an agent 32 ticks apart),
+    recorded in each scene's metadata; no track cut, no pixels."""
     scenes = store.scenes("hermes")
     assert len(scenes) == 48 and sum(s.metadata["family"] == "1d" for s in scenes) == 25
     assert (sum(s.agents for s in scenes), sum(s.rows for s in scenes)) == (8972, 347694)
     meta = store.scene("hermes", "uo-300-300-200", "all")
     r = meta.metadata["resampling"]
     assert (r["method"], r["native_step_s"], r["step_s"], r["max_gap_s"], r["rows_in"], r["rows_out"]) == ("linear", 1 / 16, 0.4, 0.8, 118714, meta.rows)
-    assert sum(s.metadata["resampling"]["split_tracks"] for s in scenes) == 0
+    assert sum(s.metadata["split_tracks"] for s in scenes) == 0 and {(s.native_fps, s.frame_step) for s in scenes} == {(80.0, 32)}
+    assert meta.metadata["frame_clock"] == {"hz": 80.0, "source_fps": 16.0, "ticks_per_source_frame": 5, "source_frame": "frame / 5"}
     t = store.tracks("hermes")
     k = t["time_s"].to_numpy() / 0.4
     assert np.abs(k - np.round(k)).max() < 1e-9 and t["px"].null_count() == t.height
+    assert np.array_equal(t["time_s"].to_numpy(), t["frame"].to_numpy() / 80.0)
     steps = t.sort(["scene", "agent_id", "time_s"]).select(pl.col("frame").diff().over(["scene", "agent_id"]).drop_nulls())["frame"]
-    assert sorted(steps.unique().to_list()) == [6, 7]
+    assert sorted(steps.unique().to_list()) == [32]
 
 
 def test_split_by_family(store: TrackStore) -> None:

@@ -82,7 +82,7 @@ def test_wildtrack_independent_parse(store: TrackStore, data_root: Path) -> None
     native = {(int(f), int(p)): xy for f, p, xy in zip(samples.frames, samples.persons, samples.metres)}
     assert max(math.dist(native[k], v) for k, v in raw.items()) < 1e-6
     t = store.tracks("wildtrack").filter(pl.col("frame").is_in([int(n[:8]) for n in names]))
-    stored = {(f, a): (x, y) for f, a, x, y in t.select("frame", "agent_id", "x", "y").iter_rows()}
+    stored = {(f, a // 1000): (x, y) for f, a, x, y in t.select("frame", "agent_id", "x", "y").iter_rows()}  # personID * 1000 + piece
     common = set(stored) & set(raw)
     assert len(common) > 0.8 * len(raw)  # the others: a person's first or last sample off the grid
     assert max(math.dist(stored[k], raw[k]) for k in common) < 1e-6
@@ -120,7 +120,8 @@ def test_wildtrack_row_is_the_integer_quotient_by_the_cameras(data_root: Path) -
 
 
 def test_wildtrack_never_bridges_a_missing_annotation(store: TrackStore, data_root: Path) -> None:
-    """Where a person misses annotations (a step > 0.5 s), no stored row lies strictly inside the gap."""
+    """Where a person misses annotations (a step > 0.5 s), no stored row lies strictly inside the gap,
+    and the rows before and after it are two agents (personID * 1000 + piece: the track convention)."""
     from trajprep.readers.wildtrack import read_samples
 
     s, _ = read_samples(data_root)
@@ -130,8 +131,11 @@ def test_wildtrack_never_bridges_a_missing_annotation(store: TrackStore, data_ro
     t = store.tracks("wildtrack")
     for i in gaps:
         person, lo, hi = int(s.persons[i]), int(s.frames[i]), int(s.frames[i + 1])
-        inside = t.filter((pl.col("agent_id") == person) & (pl.col("frame") > lo) & (pl.col("frame") < hi))
-        assert inside.height == 0, (person, lo, hi)
+        rows = t.filter(pl.col("agent_id") // 1000 == person)
+        assert rows.filter((pl.col("frame") > lo) & (pl.col("frame") < hi)).height == 0, (person, lo, hi)
+        before = set(rows.filter(pl.col("frame") <= lo)["agent_id"].to_list())
+        after = set(rows.filter(pl.col("frame") >= hi)["agent_id"].to_list())
+        assert not before & after, (person, lo, hi)
 
 
 def test_pets_clock_and_sequences(store: TrackStore) -> None:
@@ -192,7 +196,7 @@ def test_pets_independent_parse(store: TrackStore, data_root: Path) -> None:
                 box = obj.find("box")
                 raw[(5 * n, int(obj.get("id")))] = (float(box.get("xc")), float(box.get("yc")) + float(box.get("h")) / 2)
         t = store.tracks("pets2009", seq, "all").filter(pl.col("frame") <= 1000)
-        stored = {(f, a): (x, y, px, py) for f, a, x, y, px, py in t.select("frame", "agent_id", "x", "y", "px", "py").iter_rows()}
+        stored = {(f, a // 1000): (x, y, px, py) for f, a, x, y, px, py in t.select("frame", "agent_id", "x", "y", "px", "py").iter_rows()}
         common = sorted(set(raw) & set(stored))
         assert len(common) > 0.8 * len(raw) and len(common) > 50
         for key in common[:: max(1, len(common) // 40)]:

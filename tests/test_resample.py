@@ -65,21 +65,33 @@ def test_resample_tracks_is_the_readers_pipeline(tracks: list[list[int]], step: 
         assert np.array_equal(line[key == k], [own[np.searchsorted(t, m, side="right") - 1] for m in q])
 
 
-def test_resample_period_on_a_fractional_grid() -> None:
-    """resample_period at 9 fps (0.4 s = 3.6 frames): exact 0.4 s instants inside each piece only
-    (pieces numbered per track),
-    linear values, rounded native frames strictly increasing, no row inside a gap over max_gap_s, none
-    beyond a track's ends; the metadata counts rows in and out."""
-    from trajprep.readers.resample import resample_period
+def test_resample_clock_on_a_fractional_grid() -> None:
+    """resample_clock at 9 fps (0.4 s = 3.6 frames): the track convention's 45 Hz clock (5 ticks a
+    frame, 18 a step), exact 0.4 s instants inside each piece only, each piece of a track cut at a gap
+    over max_gap its own agent id (track * 1000 + piece), linear values, no row inside a gap or beyond
+    a track's ends; the line of the sample at or before each instant."""
+    from trajprep.readers.resample import frame_clock, resample_clock
 
     keys = np.array([5, 5, 5, 5, 5, 5, 8, 8])
     frames = np.array([0, 4, 8, 12, 36, 40, 4, 5])  # 12 -> 36 is 2.7 s: a gap; agent 8 holds no 0.4 s instant
     values = np.stack([frames * 0.1, np.zeros(8)], axis=1)
-    key, piece, frame, time_s, out, line, meta = resample_period(keys, frames, values, np.arange(1, 9), 9.0, max_gap_s=0.8)
-    assert key.tolist() == [5] * 6 and piece.tolist() == [0, 0, 0, 0, 1, 1] and time_s.tolist() == [0.0, 0.4, 0.8, 1.2, 4.0, 4.4]
-    assert frame.tolist() == [0, 4, 7, 11, 36, 40] and np.allclose(out[:, 0], time_s * 0.9)
+    clock = frame_clock(9.0)
+    assert (clock.hz, clock.ticks_per_frame, clock.step) == (45.0, 5, 18)
+    agent, frame, out, line, piece = resample_clock(keys, frames, values, np.arange(1, 9), clock, max_gap_frames=0.8 * 9)
+    assert agent.tolist() == [5000] * 4 + [5001] * 2 and piece.tolist() == [0, 0, 0, 0, 1, 1]
+    assert frame.tolist() == [0, 18, 36, 54, 180, 198] and np.allclose(out[:, 0], frame / clock.hz * 0.9)
     assert line.tolist() == [1, 1, 2, 3, 5, 5]  # the sample at or before each instant
-    assert meta == {"method": "linear", "native_step_s": 1 / 9, "step_s": 0.4, "max_gap_s": 0.8, "rows_in": 8, "rows_out": 6,
-                    "frame": "native frame of each instant, rounded", "split_tracks": 1}
-    _, _, frame10, time10, _, _, meta10 = resample_period(np.zeros(3, int), np.array([0, 10, 20]), np.zeros((3, 2)), np.arange(3), 25.0)
-    assert frame10.tolist() == [0, 10, 20] and meta10["method"] == "subsample" and meta10["frame"] == "native frame"
+    agent10, frame10, _, _, _ = resample_clock(np.zeros(3, int), np.array([0, 10, 20]), np.zeros((3, 2)), np.arange(3), frame_clock(25.0))
+    assert frame10.tolist() == [0, 10, 20] and agent10.tolist() == [0, 0, 0] and frame_clock(25.0).ticks_per_frame == 1
+
+
+def test_cut_scene_gaps_keeps_gap_free_ids() -> None:
+    """cut_scene_gaps (the spec path's cut): a scene without a gap keeps its ids and rows untouched;
+    one gap makes every agent of the scene track * 1000 + piece, rows in their given order."""
+    from trajprep.readers.resample import cut_scene_gaps
+
+    frames, agents = np.array([10, 0, 20, 0, 10]), np.array([3, 3, 3, 4, 4])
+    same, piece = cut_scene_gaps(frames, agents, 10)
+    assert piece is None and same is agents
+    cut, piece = cut_scene_gaps(np.array([40, 0, 10, 0, 10]), agents, 10)
+    assert cut.tolist() == [3001, 3000, 3000, 4000, 4000] and piece.tolist() == [1, 0, 0, 0, 0]

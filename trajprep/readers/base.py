@@ -111,12 +111,9 @@ class Tracks:
     lines: np.ndarray          # the 1-based line of each row in its source file
     agent_class: str | np.ndarray | pl.Series = "pedestrian"
     generated: bool | np.ndarray = False
-    # (N,) seconds of each row where the 0.4 s grid is not a whole number of native frames (HERMES'
-    # 16 fps, Edinburgh's 9 fps): ``frames`` are then the native frames rounded. None: frame / fps.
-    times: np.ndarray | None = None
 
     def table(self, dataset: str, record: SceneRecord) -> pl.DataFrame:
-        """Track rows in the store schema (time from the record's fps, or ``times``)."""
+        """Track rows in the store schema; ``time_s = frame / native_fps`` (the track convention)."""
         metres, pixels = (np.full((len(self.frames), 2), np.nan) if v is None else np.asarray(v, dtype=np.float64) for v in (self.metres, self.pixels))
         table = pl.DataFrame(
             {
@@ -124,7 +121,7 @@ class Tracks:
                 "scene": record.scene,
                 "subset": record.subset,
                 "frame": np.asarray(self.frames, dtype=np.int64),
-                "time_s": np.asarray(self.frames, dtype=np.float64) / record.native_fps if self.times is None else np.asarray(self.times, dtype=np.float64),
+                "time_s": np.asarray(self.frames, dtype=np.float64) / record.native_fps,
                 "agent_id": np.asarray(self.agents, dtype=np.int64),
                 "agent_class": self.agent_class,
                 "x": metres[:, 0],
@@ -234,6 +231,8 @@ class Reader(ABC):
         rows: list[dict[str, object]] = []
         for record, source in self.scenes(data_root):
             table = None if source is None else source.table(self.name, record)
+            if table is not None:
+                check_track_convention(table, record)
             tracks.extend([] if table is None else [table])
             rows.append(record.row(self.name, data_root, table))
         return SourceTables(pl.concat(tracks, how="vertical_relaxed"), scenes_frame(rows))
@@ -256,6 +255,29 @@ class IngestOptions:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "datasets", MappingProxyType(dict(self.datasets)))  # frozen means frozen
+
+
+def check_track_convention(tracks: pl.DataFrame, record: SceneRecord) -> None:
+    """Refuse a scene whose rows break the track convention (docs/data-layout.md): two consecutive
+    rows of one agent id exactly ``frame_step`` frames apart, so that no agent has a gap (a reader
+    cuts such a track into pieces, each its own agent id). An :class:`InputFormatError` names the
+    source file, the later row's line and the two frames."""
+    if tracks.height < 2:
+        return
+    frames = tracks["frame"].to_numpy()
+    agents = tracks["agent_id"].to_numpy()
+    order = np.lexsort((frames, agents))
+    f, a = frames[order], agents[order]
+    same = a[1:] == a[:-1]
+    bad = np.flatnonzero(same & (f[1:] - f[:-1] != record.frame_step))
+    if bad.size:
+        i = int(bad[0])
+        line = int(tracks["source_line"].to_numpy()[order[i + 1]])
+        raise InputFormatError(
+            record.source_file, line, f"agent {int(a[i])}: frame {int(f[i])} then {int(f[i + 1])}",
+            f"two rows of one agent {int(f[i + 1] - f[i])} frames apart, not one step ({record.frame_step}): "
+            "a gap inside one track must be cut into pieces with their own agent ids (docs/data-layout.md, the track convention)",
+        )
 
 
 def scene_row(*, dataset: str, rows: int, agents: int, source_file: str, image_path: str | None, **record: Any) -> dict[str, object]:

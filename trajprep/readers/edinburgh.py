@@ -26,12 +26,14 @@ Quirk: 105 points (92 on 01Jul, 13 on 01Aug) repeat a frame of their track with 
 in the scene metadata (``repeated_frames_dropped``).
 
 Resampling: 0.4 s is 3.6 frames at 9 fps, so each track is interpolated linearly on the multiples of
-0.4 s inside it (:func:`~trajprep.readers.resample.resample_period`), never across a gap of more than
-``max_gap_s`` (0.8 s, two output steps) and never extrapolated; ``frame`` is the native frame of each
-instant rounded, ``time_s`` the exact instant. Scene metadata ``resampling`` records it. Agent ids
-are ``track * 1000 + piece`` (the SDD reader's scheme): the pieces of a track cut at a gap are separate
-agents, so no 20-step window runs across a gap (the windows are built on the scene's sampled instants,
-and in this sparse scene a gap can coincide with nobody else being in view).
+0.4 s inside it (:func:`~trajprep.readers.resample.resample_clock`), never across a gap of more than
+``max_gap_s`` (0.8 s, two output steps) and never extrapolated. The track convention
+(docs/data-layout.md): ``frame`` counts ticks of a 45 Hz clock (5 per capture frame, so every 0.4 s
+instant is a whole tick, 18 apart; ``time_s = frame / 45`` exactly; the capture frame is ``frame / 5``),
+scene metadata ``frame_clock`` and ``resampling`` record it. Agent ids are ``track * 1000 + piece``:
+the pieces of a track cut at a gap are separate agents, so no 20-step window runs across a gap (the
+windows are built on the scene's sampled instants, and in this sparse scene a gap can coincide with
+nobody else being in view).
 
 No pixel coordinates: the repository's ``reference.jpg`` is a 1200x901 figure (a frame with tracks
 drawn over it and white margins), not a camera frame, so no scene image with a known mapping exists.
@@ -54,7 +56,7 @@ import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError, SplitError
 from trajprep.readers.base import Reader, ReaderOptions, SceneRecord, SplitPart, SplitSpec, Tracks, existing_inputs
-from trajprep.readers.resample import PIECE_ID_SCHEME, piece_agent_ids, resample_period
+from trajprep.readers.resample import cut_metadata, frame_clock, resample_clock, resampling_metadata
 from trajprep.readers.text import MAX_FRAME, check_whitespace, number_problem, read_text, to_numbers
 
 if TYPE_CHECKING:
@@ -66,6 +68,8 @@ METRES_PER_PIXEL = 0.0247  # "each pixel (horizontally and vertically) correspon
 IMAGE_WH = (640, 480)
 DAYS = ("01Jul", "01Aug")  # the days in the repository (01Sep is not), in time order: the split's folds
 TRAIN_SHARE = 0.8          # of each training day, by time; the rest is val
+STEP_S = 0.4
+CLOCK = frame_clock(FPS, STEP_S)  # 45 Hz: 0.4 s is 3.6 capture frames, 18 ticks
 
 _FILE = re.compile(r"tracks\.([0-9]{2}[A-Z][a-z]{2})\.txt")
 _HEADER = re.compile(r"%\s*Total number of trajectories in file are\s+([0-9]+)\s*")
@@ -245,8 +249,9 @@ class EdinburghReader(Reader):
         for day, path in day_files(data_root):
             tracks = parse_tracks(path)
             ids, frames, pixels, lines, repeated = track_arrays(tracks)
-            key, piece, frame, times, grid_pixels, line, resampling = resample_period(ids, frames, pixels, lines, FPS, max_gap_s=self.options.max_gap_s)
+            agents, frame, grid_pixels, line, piece = resample_clock(ids, frames, pixels, lines, CLOCK, max_gap_frames=self.options.max_gap_s * FPS, path=path)
             metres = pixels_to_metres(grid_pixels)
+            resampling = resampling_metadata("linear", 1.0 / FPS, STEP_S, self.options.max_gap_s, frames.size, frame.size)
             metadata = {
                 "tracks": len(tracks),
                 "repeated_frames_dropped": repeated,
@@ -256,8 +261,9 @@ class EdinburghReader(Reader):
                 "world_frame": "x = 0.0247 u, y = -0.0247 v (camera pixels u right, v down)",
                 "pixels": "none: no camera frame of the scene is distributed (reference.jpg is a figure)",
                 "resampling": resampling,
-                "agent_id": PIECE_ID_SCHEME,
+                "frame_clock": CLOCK.metadata(),
+                **cut_metadata(agents, piece),
                 "source_line": "the TRACK.R<n> line of the track",
             }
-            record = SceneRecord(day, "all", path, FPS, round(FPS * 0.4), "m", metadata=metadata)
-            yield record, Tracks(frame, piece_agent_ids(key, piece), metres, None, line, times=times)
+            record = SceneRecord(day, "all", path, CLOCK.hz, CLOCK.step, "m", metadata=metadata)
+            yield record, Tracks(frame, agents, metres, None, line)

@@ -13,11 +13,13 @@ duplicated (frame, id), frames of an id never going backwards): :class:`~trajpre
 naming the file, the line and the value.
 
 Resampling: 0.4 s is 6.4 frames at 16 fps, so each track is interpolated linearly on the multiples
-of 0.4 s inside it (:func:`~trajprep.readers.resample.resample_period`), never across a gap of more
-than ``max_gap_s`` (0.8 s; the recordings have none) and never extrapolated; ``frame`` is the native
-frame of each instant rounded, ``time_s`` the exact instant (scene metadata ``resampling``). Agent
-ids are ``id * 1000 + piece`` (the pieces of a track cut at a gap; with the recordings' continuous
-tracks every piece is 0, so ``agent_id // 1000`` is the file's id).
+of 0.4 s inside it (:func:`~trajprep.readers.resample.resample_clock`), never across a gap of more
+than ``max_gap_s`` (0.8 s; the recordings have none) and never extrapolated. The track convention
+(docs/data-layout.md): ``frame`` counts ticks of an 80 Hz clock (5 per recording frame, so every
+0.4 s instant is a whole tick, 32 apart; ``time_s = frame / 80`` exactly; the recording's frame is
+``frame / 5``), scene metadata ``frame_clock`` and ``resampling`` record it. Agent ids are
+``id * 1000 + piece`` (the pieces of a track cut at a gap; with the recordings' continuous tracks
+every piece is 0, so ``agent_id // 1000`` is the file's id).
 
 No pixel coordinates: ``H.txt`` (``[[0, 100, 200], [100, 0, 800], [0, 0, 1]]``, metres to a drawing's
 pixels with x and y swapped) is OpenTraj's display mapping for its corridor sketches, and
@@ -42,7 +44,7 @@ import numpy as np
 
 from trajprep.errors import DataRootError, SplitError
 from trajprep.readers.base import Reader, ReaderOptions, SceneRecord, SplitPart, SplitSpec, Tracks, existing_inputs
-from trajprep.readers.resample import PIECE_ID_SCHEME, piece_agent_ids, resample_period
+from trajprep.readers.resample import cut_metadata, frame_clock, resample_clock, resampling_metadata
 from trajprep.readers.text import check_frame_range, check_track_order, integer_column, parse_numeric_table
 
 if TYPE_CHECKING:
@@ -53,6 +55,8 @@ FPS = 16.0
 METRES_PER_UNIT = 0.01  # centimetres
 FAMILIES = {"1d": "Corridor-1D", "2d": "Corridor-2D"}  # fold -> folder
 VAL_EVERY = 5  # of the training family's runs, every fifth (the 5th, 10th, ...) is val
+STEP_S = 0.4
+CLOCK = frame_clock(FPS, STEP_S)  # 80 Hz: 0.4 s is 6.4 recording frames, 32 ticks
 
 _FILE = re.compile(r"(uo|bo|boa|bot)-[0-9a-z-]+\.txt")
 
@@ -121,7 +125,8 @@ class HermesReader(Reader):
     def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks]]:
         for fold, scene, path in experiment_files(data_root):
             agents, frames, metres, lines = read_run(path, self.options.max_abs_coordinate)
-            key, piece, frame, times, grid, line, resampling = resample_period(agents, frames, metres, lines, FPS, max_gap_s=self.options.max_gap_s)
+            ids, frame, grid, line, piece = resample_clock(agents, frames, metres, lines, CLOCK, max_gap_frames=self.options.max_gap_s * FPS, path=path)
+            resampling = resampling_metadata("linear", 1.0 / FPS, STEP_S, self.options.max_gap_s, frames.size, frame.size)
             metadata = {
                 "family": fold,
                 "folder": FAMILIES[fold],
@@ -129,8 +134,9 @@ class HermesReader(Reader):
                 "units_source": "cm",
                 "pixels": "none: H.txt and reference.png do not map the experiment's coordinates onto an image",
                 "resampling": resampling,
-                "agent_id": PIECE_ID_SCHEME,
+                "frame_clock": CLOCK.metadata(),
+                **cut_metadata(ids, piece),
                 "source_line": "line of the sample at or before the row's instant",
             }
-            record = SceneRecord(scene, "all", path, FPS, round(FPS * 0.4), "m", metadata=metadata)
-            yield record, Tracks(frame, piece_agent_ids(key, piece), grid, None, line, times=times)
+            record = SceneRecord(scene, "all", path, CLOCK.hz, CLOCK.step, "m", metadata=metadata)
+            yield record, Tracks(frame, ids, grid, None, line)

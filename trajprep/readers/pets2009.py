@@ -16,10 +16,12 @@ MOT/TrajNet world coordinates of S2L1 (an independent annotation): median 0.16 m
 
 Rate: 7 fps (the PETS 2009 video; OpenTraj's loader and MOT's ``seqinfo`` use 7 too; the walking
 speeds confirm it). 0.4 s is 2.8 video frames, so each track is resampled linearly onto the
-multiples of 0.4 s inside its annotated span, never extrapolated and never across a missing frame.
-To keep ``time_s = frame / native_fps`` exact with integer frames, the store counts time in units
-of 1/35 s (``native_fps`` 35, ``frame`` = 5 x the video frame; a stored row every 14 units): the
-scene metadata (``frame_clock_hz``, ``video_fps``, ``resampling``) says so.
+multiples of 0.4 s inside its annotated span, never extrapolated and never across a missing frame:
+a track with a missing frame is cut there into pieces, each its own agent, ``agent_id = object id *
+1000 + piece``. As the track convention (docs/data-layout.md) has it, ``time_s = frame / native_fps``
+exactly with integer frames: the store counts time in units of 1/35 s (``native_fps`` 35, ``frame``
+= 5 x the video frame; a stored row every 14 units): the scene metadata (``frame_clock``,
+``video_fps``, ``resampling``, ``agent_id``) says so.
 
 Pixels: ``px, py`` are the ground point in View_001 pixels (interpolated like the metres). There is
 no scene image (``reference.jpg`` is an illustration: a 512x387 picture of S2L1 frame 84 with
@@ -45,7 +47,7 @@ import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError, SplitError, TrajprepError
 from trajprep.readers.base import Reader, ReaderOptions, SceneRecord, SplitPart, SplitSpec, Tracks, check_points, existing_inputs
-from trajprep.readers.resample import resample_tracks, resampling_metadata
+from trajprep.readers.resample import cut_metadata, frame_clock, resample_clock, resampling_metadata
 from trajprep.readers.text import MAX_FRAME, number_problem, read_bytes
 from trajprep.readers.tsai import TsaiCamera, check_xml_declaration, load_tsai_xml
 
@@ -59,6 +61,7 @@ VIDEO_FPS = 7.0
 CLOCK_SCALE = 5                      # store frame units per video frame: 1/35 s
 FRAME_CLOCK_HZ = VIDEO_FPS * CLOCK_SCALE
 GRID_STEP = 14                       # 0.4 s in 1/35 s units
+CLOCK = frame_clock(VIDEO_FPS, 0.4)  # the track convention's clock: 35 Hz, 14 ticks a step
 
 # Phases by sequence: S2L1 (the standard tracking sequence, sparse) and S2L3 (dense) are tested, S1L2
 # (high density) validates, the rest trains: about 6:2:2 of the 2.5 Hz rows of the full files.
@@ -252,9 +255,8 @@ class Pets2009Reader(Reader):
             pixels = boxes.ground_pixels
             metres = ground_metres(camera, pixels, path=path, lines=boxes.lines, max_abs=bound)
             order = np.lexsort((boxes.frames, boxes.objects))
-            ticks = boxes.frames[order] * CLOCK_SCALE
-            objects, grid, values, lines = resample_tracks(
-                boxes.objects[order], ticks, np.hstack([metres, pixels])[order], boxes.lines[order], GRID_STEP, max_gap=CLOCK_SCALE
+            objects, grid, values, lines, piece = resample_clock(
+                boxes.objects[order], boxes.frames[order], np.hstack([metres, pixels])[order], boxes.lines[order], CLOCK, max_gap_frames=1, path=path
             )
             metadata = {
                 "sequence": sequence,
@@ -266,6 +268,8 @@ class Pets2009Reader(Reader):
                 "ground_point": "box bottom centre (xc, yc + h/2) through the Tsai model of calibration/View_001.xml onto z = 0, mm / 1000",
                 "calibration": str(calibration.relative_to(data_root)),
                 "resampling": resampling_metadata("linear", 1.0 / VIDEO_FPS, GRID_STEP / FRAME_CLOCK_HZ, 1.0 / VIDEO_FPS, boxes.frames.size, grid.size),
+                "frame_clock": CLOCK.metadata(),
+                **cut_metadata(objects, piece),
                 "source_line": "line of the <box> of the sample at or before the row's instant",
             }
             record = SceneRecord(sequence, "all", path, FRAME_CLOCK_HZ, GRID_STEP, "m", image_wh=wh, metadata=metadata)

@@ -15,6 +15,10 @@ arrays (as :func:`group_bounds` returns them). No Python loop runs over tracks o
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
 import numpy as np
 
 
@@ -188,70 +192,172 @@ def _interpolate(
     return v0 + t[:, None] * (v1 - v0), idx
 
 
-def resample_period(
-    keys: np.ndarray,
-    frames: np.ndarray,
-    values: np.ndarray,
-    lines: np.ndarray,
-    fps: float,
-    period_s: float = 0.4,
-    *,
-    max_gap_s: float | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, object]]:
-    """:func:`resample_tracks` on the multiples of ``period_s`` seconds, for native rates where the
-    period is not a whole number of frames (0.4 s is 6.4 frames at 16 fps, 3.6 at 9 fps).
+@dataclass(frozen=True)
+class FrameClock:
+    """The frame clock of a scene (docs/data-layout.md, "The track convention"): ``frame`` counts
+    ticks of ``hz = source_fps * ticks_per_frame``, the coarsest clock on which every multiple of the
+    sampling period is a whole tick, so ``time_s = frame / hz`` exactly and two consecutive samples
+    of a track are ``step`` ticks apart.
 
-    The grid runs in ticks of ``1 / (fps * m)`` s, the smallest ``m`` that makes the period a whole
-    number of ticks, so every track shares one set of instants. Returns (key, piece, frame, time_s,
-    values, line, resampling) per grid row: ``piece`` counts the pieces of a key cut at gaps over
-    ``max_gap_s``, from 0 in time order (readers give each piece its own agent id, so that no
-    20-step window can run across a gap); ``frame`` is the native frame of each instant rounded
-    (strictly increasing in time, as the period is more than one frame); ``time_s`` the exact instant;
-    ``resampling`` the scene-metadata record of what was done.
-
-    >>> k, p, f, t, v, _, r = resample_period(np.array([1, 1]), np.array([0, 16]), np.array([[0.], [1.]]), np.arange(2), 16.0)
-    >>> p.tolist(), f.tolist(), t.tolist(), v[:, 0].tolist(), r["method"]
-    ([0, 0, 0], [0, 6, 13], [0.0, 0.4, 0.8], [0.0, 0.4, 0.8], 'linear')
+    >>> c = frame_clock(9.0); (c.ticks_per_frame, c.hz, c.step)
+    (5, 45.0, 18)
+    >>> c = frame_clock(25.0); (c.ticks_per_frame, c.hz, c.step)
+    (1, 25.0, 10)
     """
-    from fractions import Fraction
 
+    source_fps: float     # frames per second of the source's own frame numbers
+    ticks_per_frame: int  # clock ticks per source frame (1: the source's frame numbers themselves)
+    step: int             # ticks per sampling period
+
+    @property
+    def hz(self) -> float:
+        return float(self.source_fps * self.ticks_per_frame)
+
+    def metadata(self) -> dict[str, object]:
+        """The scene metadata entry ``frame_clock``."""
+        return {
+            "hz": self.hz,
+            "source_fps": float(self.source_fps),
+            "ticks_per_source_frame": int(self.ticks_per_frame),
+            "source_frame": "frame" if self.ticks_per_frame == 1 else f"frame / {self.ticks_per_frame}",
+        }
+
+
+def frame_clock(fps: float, period_s: float = 0.4) -> FrameClock:
+    """The frame clock of a source at ``fps`` sampled every ``period_s`` (:class:`FrameClock`).
+
+    >>> frame_clock(16.0).hz, frame_clock(7.0).step, frame_clock(2.5).step
+    (80.0, 14, 1)
+    """
     step = Fraction(fps).limit_denominator(10**6) * Fraction(period_s).limit_denominator(10**6)
-    if step <= 1:
-        raise ValueError(f"resample_period: a {period_s} s period is not longer than one frame at {fps} fps")
-    ticks, step_ticks = step.denominator, step.numerator  # ticks per native frame, ticks per period
-    frames = np.asarray(frames, dtype=np.int64)
-    keys = np.asarray(keys)
-    pieces = gap_pieces(keys, frames * ticks, np.inf if max_gap_s is None else max_gap_s * fps * ticks)
-    piece_grid, grid, out, line = resample_tracks(pieces, frames * ticks, values, lines, step_ticks)
-    start, _ = group_bounds(pieces)  # pieces are numbered 0, 1, ... in row order: piece i starts at start[i]
-    key_start, key_count = group_bounds(keys)
-    within = pieces - np.repeat(pieces[key_start], key_count)  # a piece's number inside its key
-    key, piece = keys[start][piece_grid], within[start][piece_grid]
-    native = np.floor(grid / ticks + 0.5).astype(np.int64)
-    times = grid / (fps * ticks)
-    # a whole number of frames per period: the grid instants are native frames (interpolated only
-    # where a frame is missing); otherwise every instant lies between two frames
-    record = resampling_metadata("subsample" if ticks == 1 else "linear", 1.0 / fps, period_s, max_gap_s, frames.size, grid.size)
-    record["frame"] = "native frame of each instant, rounded" if ticks > 1 else "native frame"
-    record["split_tracks"] = int(np.unique(keys[start][within[start] > 0]).size)
-    return key, piece, native, times, out, line, record
+    if step <= 0:
+        raise ValueError(f"frame_clock: no clock for {fps} fps and a {period_s} s period")
+    return FrameClock(float(fps), step.denominator, step.numerator)
 
 
-# Agent ids of tracks cut at gaps, as the SDD reader numbers them: ``track * 1000 + piece``.
+# Agent ids of tracks cut at gaps, as every cutting reader numbers them: ``track * 1000 + piece``.
 PIECE_ID_STRIDE = 1000
-PIECE_ID_SCHEME = "track * 1000 + piece (pieces of a track cut at gaps over max_gap_s, from 0 in time order)"
+PIECE_ID_SCHEME = "track * 1000 + piece (pieces of a track cut at gaps, from 0 in time order; agent_id // 1000 is the track)"
+_MAX_TRACK_ID = (2**63 - 1) // PIECE_ID_STRIDE - 1
 
 
-def piece_agent_ids(key: np.ndarray, piece: np.ndarray) -> np.ndarray:
-    """``key * 1000 + piece`` (``agent_id // 1000`` is the source's track id).
+def track_pieces(keys: np.ndarray, frames: np.ndarray, max_step: float) -> np.ndarray:
+    """The piece of each row inside its track (from 0 in time order), rows sorted by (key, frame):
+    a new piece starts after every step of more than ``max_step`` between two samples of one key.
+
+    >>> track_pieces(np.array([7, 7, 7, 8]), np.array([0, 1, 9, 9]), 2).tolist()
+    [0, 0, 1, 0]
+    """
+    keys = np.asarray(keys)
+    if keys.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    pieces = gap_pieces(keys, frames, max_step)
+    key_start, key_count = group_bounds(keys)
+    return (pieces - np.repeat(pieces[key_start], key_count)).astype(np.int64)
+
+
+def piece_agent_ids(key: np.ndarray, piece: np.ndarray, *, path: Path | None = None, lines: np.ndarray | None = None) -> np.ndarray:
+    """``key * 1000 + piece`` (``agent_id // 1000`` is the source's track id; monotone in (key, piece),
+    so pedestrians keep their order). A track id beyond ±9.2e15 or a track cut into 1000 pieces or
+    more is refused: an :class:`~trajprep.errors.InputFormatError` naming ``path`` and the row's line
+    when ``path`` is given, else a ValueError.
 
     >>> piece_agent_ids(np.array([7, 7, 8]), np.array([0, 1, 0])).tolist()
     [7000, 7001, 8000]
     """
     key, piece = np.asarray(key, dtype=np.int64), np.asarray(piece, dtype=np.int64)
-    if piece.size and int(piece.max()) >= PIECE_ID_STRIDE:
-        raise ValueError(f"a track is cut into more than {PIECE_ID_STRIDE} pieces")
+    bad = np.flatnonzero((piece >= PIECE_ID_STRIDE) | (np.abs(key) > _MAX_TRACK_ID))
+    if bad.size:
+        i = int(bad[0])
+        problem = (f"track cut into more than {PIECE_ID_STRIDE} pieces" if piece[i] >= PIECE_ID_STRIDE
+                   else f"track id beyond ±{_MAX_TRACK_ID} (agent ids are track * {PIECE_ID_STRIDE} + piece)")
+        if path is None:
+            raise ValueError(f"track {int(key[i])}: {problem}")
+        from trajprep.errors import InputFormatError
+
+        raise InputFormatError(path, None if lines is None else int(np.asarray(lines)[i]), f"track {int(key[i])}", problem)
     return key * PIECE_ID_STRIDE + piece
+
+
+def cut_tracks(keys: np.ndarray, frames: np.ndarray, step: int, *, path: Path | None = None, lines: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(agent id, piece) of rows already on their grid, sorted by (key, frame): each stretch between
+    two missing grid instants (a step of more than ``step`` frames) is its own agent,
+    ``key * 1000 + piece`` (:func:`piece_agent_ids`).
+
+    >>> cut_tracks(np.array([3, 3, 3, 4]), np.array([0, 10, 30, 0]), 10)[0].tolist()
+    [3000, 3000, 3001, 4000]
+    """
+    piece = track_pieces(keys, frames, step)
+    return piece_agent_ids(keys, piece, path=path, lines=lines), piece
+
+
+def cut_scene_gaps(frames: np.ndarray, agents: np.ndarray, step: int, *, path: Path | None = None,
+                   lines: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The track convention's cut (docs/data-layout.md) on one scene's rows in any order: where some
+    agent has two consecutive rows more than ``step`` frames apart, every agent of the scene becomes
+    ``agent * 1000 + piece`` and (ids, piece) is returned, rows in their order; else (``agents``, None)
+    (a scene without a gap keeps its source ids, so stores of gap-free sources do not change).
+
+    >>> cut_scene_gaps(np.array([20, 0, 10, 0]), np.array([1, 1, 1, 2]), 10)[1] is None
+    True
+    >>> cut_scene_gaps(np.array([30, 0, 10, 0]), np.array([1, 1, 1, 2]), 10)[0].tolist()
+    [1001, 1000, 1000, 2000]
+    """
+    frames, agents = np.asarray(frames), np.asarray(agents)
+    order = np.lexsort((frames, agents))
+    sorted_piece = track_pieces(agents[order], frames[order], step)
+    if not sorted_piece.any():
+        return agents, None
+    piece = np.empty_like(sorted_piece)
+    piece[order] = sorted_piece
+    return piece_agent_ids(agents, piece, path=path, lines=lines), piece
+
+
+def resample_clock(
+    keys: np.ndarray,
+    frames: np.ndarray,
+    values: np.ndarray,
+    lines: np.ndarray,
+    clock: FrameClock,
+    *,
+    max_gap_frames: float | None = None,
+    max_frame: int | None = None,
+    path: Path | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each track (a run of equal ``keys``, rows in time order) linearly on the multiples of the
+    period on ``clock``, cut where two samples lie more than ``max_gap_frames`` source frames apart
+    (each piece resampled alone: never bridged, never extrapolated). ``frames`` are source frames
+    (integers; floats for a clock of seconds times fps); ``max_frame`` bounds the ticks.
+
+    Returns (agent id ``key * 1000 + piece``, frame in ticks of ``clock``, values (M, k), line of
+    the sample at or before, piece) per row.
+
+    >>> a, f, v, _, _ = resample_clock(np.array([1, 1, 1]), np.array([0, 16, 96]), np.array([[0.], [1.], [6.]]),
+    ...                                np.arange(3), frame_clock(16.0), max_gap_frames=20)
+    >>> a.tolist(), f.tolist(), v[:, 0].tolist()
+    ([1000, 1000, 1000, 1001], [0, 32, 64, 480], [0.0, 0.4, 0.8, 6.0])
+    """
+    keys = np.asarray(keys)
+    frames = np.asarray(frames)
+    integral = np.issubdtype(frames.dtype, np.integer)
+    ticks = frames.astype(np.int64) * clock.ticks_per_frame if integral else frames.astype(np.float64) * clock.ticks_per_frame
+    gap = np.inf if max_gap_frames is None else max_gap_frames * clock.ticks_per_frame
+    pieces = gap_pieces(keys, ticks, gap)  # numbered 0, 1, ... in row order: piece i starts at start[i]
+    piece_grid, grid, out, line = resample_tracks(pieces, ticks, values, lines, clock.step, max_frame)
+    start, _ = group_bounds(pieces)
+    key_start, key_count = group_bounds(keys)
+    within = pieces - np.repeat(pieces[key_start], key_count)
+    key, piece = keys[start][piece_grid], within[start][piece_grid]
+    return piece_agent_ids(key, piece, path=path, lines=line), np.asarray(grid, dtype=np.int64), out, line, piece
+
+
+def cut_metadata(agents: np.ndarray, piece: np.ndarray) -> dict[str, object]:
+    """The scene metadata of a cutting reader: its id scheme and ``split_tracks``, the tracks stored as
+    two agents or more (a piece without an instant on the grid stores nothing)."""
+    agents = np.unique(np.asarray(agents))
+    tracks, per_track = np.unique(agents // PIECE_ID_STRIDE, return_counts=True)
+    return {"agent_id": PIECE_ID_SCHEME, "split_tracks": int((per_track > 1).sum())}
+
 
 def resampling_metadata(method: str, native_step_s: float, step_s: float, max_gap_s: float | None, rows_in: int, rows_out: int) -> dict[str, object]:
     """The scene metadata entry ``resampling``: how a reader put its native samples on the 0.4 s grid.

@@ -8,7 +8,8 @@ flag set, and cuts a track where it has a gap on that grid (a lost stretch), bec
 stage treats an agent's rows as one continuous walk.
 
 Agent ids: ``agent_id = track * 1000 + piece`` where ``piece`` counts the pieces of a track from 0
-in frame order; ``agent_id // 1000`` is the original track id. (A track cannot have 1000 pieces in
+in frame order; ``agent_id // 1000`` is the original track id (the track convention of
+docs/data-layout.md, :func:`~trajprep.readers.resample.cut_tracks`). (A track cannot have 1000 pieces in
 under 24,000 frames; longer videos with that many gaps are refused rather than renumbered.)
 
 Scene names are ``<scene>_<k>`` (``gates_2``), the TrajNet file names. Metres are pixels times the
@@ -32,6 +33,7 @@ import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError, MissingInputError
 from trajprep.readers.base import Reader, ReaderOptions, SceneRecord, Tracks, check_points, existing_inputs, image_size
+from trajprep.readers.resample import PIECE_ID_STRIDE, cut_metadata, cut_tracks
 from trajprep.readers.text import (
     MAX_ABS_COORDINATE,
     check_frame_range,
@@ -46,7 +48,7 @@ from trajprep.readers.text import (
 
 BASE = Path("sdd")
 FPS = 30.0
-ID_STRIDE = 1000
+ID_STRIDE = PIECE_ID_STRIDE
 
 LABELS: dict[str, str] = {
     "Pedestrian": "pedestrian",
@@ -56,7 +58,6 @@ LABELS: dict[str, str] = {
     "Car": "car",
     "Bus": "bus",
 }
-AGENT_ID_SCHEME = "track * 1000 + piece (pieces of a track split at gaps, from 0 in frame order)"
 
 # re.ASCII: \d would otherwise match Unicode digits (and int() would take them).
 # fullmatch, not match: "$" would also take a trailing newline.
@@ -266,20 +267,6 @@ def parse_annotations(path: Path, *, max_abs: float = MAX_ABS_COORDINATE) -> Ann
     )
 
 
-def split_pieces(path: Path, track: np.ndarray, frame: np.ndarray, lines: np.ndarray, step: int) -> np.ndarray:
-    """Piece index (from 0) of each row, rows sorted by (track, frame): a new piece after a gap > step."""
-    if track.size == 0:
-        return np.zeros(0, dtype=np.int64)
-    new_track = np.concatenate([[True], track[1:] != track[:-1]])
-    new_piece = new_track | np.concatenate([[False], np.diff(frame) > step])
-    run = np.cumsum(new_piece) - 1
-    piece = run - run[np.flatnonzero(new_track)][np.cumsum(new_track) - 1]
-    bad = np.flatnonzero(piece >= ID_STRIDE)
-    if bad.size:
-        raise InputFormatError(path, int(lines[bad[0]]), f"track {track[bad[0]]}", f"track split into more than {ID_STRIDE} pieces")
-    return piece
-
-
 def scaled_metres(path: Path, pixels: np.ndarray, lines: np.ndarray, scale: Scale, max_abs: float) -> np.ndarray:
     """Pixels times the video's metres-per-pixel scale, each point checked against ``max_abs``."""
     metres = pixels * scale.metres_per_pixel
@@ -293,19 +280,18 @@ def video_tracks(path: Path, scale: Scale, step: int, max_abs: float = MAX_ABS_C
     keep = ~ann.lost & (ann.frame % step == 0)
     order = np.flatnonzero(keep)[np.lexsort((ann.frame[keep], ann.track[keep]))]
     track, frame, lines = ann.track[order], ann.frame[order], ann.lines[order]
-    piece = split_pieces(path, track, frame, lines, step)
+    agent, piece = cut_tracks(track, frame, step, path=path, lines=lines)
     box = ann.box[order]
     pixels = np.stack([(box[:, 0] + box[:, 2]) / 2, (box[:, 1] + box[:, 3]) / 2], axis=1)
-    agent, classes = track * ID_STRIDE + piece, ann.agent_class[order]
+    classes = ann.agent_class[order]
     metres = scaled_metres(path, pixels, lines, scale, max_abs)
     tracks = Tracks(frame, agent, metres, pixels, lines, pl.Series(classes.tolist(), dtype=pl.Utf8), ann.generated[order])
     facts = {
         "annotated": True,
         "tracks": int(np.unique(ann.track).size),
-        "split_tracks": int(np.unique(track[piece > 0]).size),
+        **cut_metadata(agent, piece),
         "lost_rows_dropped": int((ann.lost & (ann.frame % step == 0)).sum()),
         "generated_rows": int(ann.generated[order].sum()),
-        "agent_id_scheme": AGENT_ID_SCHEME,
         "class_agents": {c: int(np.unique(agent[classes == c]).size) for c in sorted(set(classes.tolist()))},
     }
     return tracks, facts

@@ -14,9 +14,10 @@ floats) adds ``col/480`` of a cell to y, a shear of up to 2.5 cm that no grid ha
 
 2.5 Hz: 0.4 s is no whole number of 0.5 s annotation steps, so each track is resampled linearly on
 the multiples of 4 frame units (0.4 s) inside its annotated span, never extrapolated and never
-across a missing annotation (a step longer than 5 frame units cuts the track:
-:func:`~trajprep.readers.resample.resample_tracks` ``max_gap``); the scene metadata ``resampling``
-records it. Every fifth grid row (frame multiple of 20) falls on an annotation and is exact.
+across a missing annotation: a step longer than 5 frame units cuts the track into pieces, each its
+own agent, ``agent_id = personID * 1000 + piece`` (:func:`~trajprep.readers.resample.resample_clock`;
+the track convention of docs/data-layout.md); the scene metadata ``resampling``, ``frame_clock`` and
+``agent_id`` record it. Every fifth grid row (frame multiple of 20) falls on an annotation and is exact.
 
 No pixel coordinates: the camera frames are not in the release and ``reference.jpg`` is an
 illustration (a 1280x720 picture with boxes and trails drawn on it), so there is no scene image.
@@ -43,7 +44,7 @@ import polars as pl
 
 from trajprep.errors import DataRootError, InputFormatError, SkippedInputWarning, SplitError, TrajprepError
 from trajprep.readers.base import Reader, ReaderOptions, SceneRecord, SplitPart, SplitSpec, Tracks, check_points, existing_inputs
-from trajprep.readers.resample import resample_tracks, resampling_metadata
+from trajprep.readers.resample import FrameClock, cut_metadata, resample_clock, resampling_metadata
 from trajprep.readers.text import MAX_FRAME, read_text
 
 if TYPE_CHECKING:
@@ -230,8 +231,9 @@ class WildtrackReader(Reader):
             )
         folder = data_root / BASE / "annotations_positions"
         check_points(folder, samples.entries, samples.metres, self.options.max_abs_coordinate, "grid metres (the line is the entry's position in its frame file)")
-        persons, grid, metres, entries = resample_tracks(
-            samples.persons, samples.frames, samples.metres, samples.entries, step, max_gap=ANNOTATION_STEP
+        clock = FrameClock(FRAME_CLOCK_HZ, 1, step)  # the file names' clock: 0.4 s is 4 of its tenths
+        persons, grid, metres, entries, piece = resample_clock(
+            samples.persons, samples.frames, samples.metres, samples.entries, clock, max_gap_frames=ANNOTATION_STEP, path=folder
         )
         metadata = {
             "files": samples.files,
@@ -245,6 +247,8 @@ class WildtrackReader(Reader):
                 "subsample" if step % ANNOTATION_STEP == 0 else "linear", ANNOTATION_STEP / FRAME_CLOCK_HZ, step / FRAME_CLOCK_HZ,
                 ANNOTATION_STEP / FRAME_CLOCK_HZ, samples.frames.size, grid.size,
             ),
+            "frame_clock": clock.metadata(),
+            **cut_metadata(persons, piece),
             "source_line": "1-based position of the person's entry in annotations_positions/<frame of the sample at or before>.json",
             "skipped_entries": [p.name for p in stray],
         }
