@@ -187,15 +187,20 @@ def test_csv_cm_25fps_subsampled(tmp_path: Path) -> None:
 
 def test_csv_24fps_linear_exact_times_no_bridge(tmp_path: Path) -> None:
     """24 fps (0.4 s is 9.6 frames): linear interpolation inside each track, on exact multiples of
-    0.4 s, frames the native ones rounded (strictly increasing), never before a track starts or after
-    it ends, never across the 1.5 s gap (longer than the default 0.8 s); positions exact for straight walks."""
+    0.4 s, frames the ticks of the track convention's 120 Hz clock (5 a native frame, 48 a step;
+    docs/data-layout.md), never before a track starts or after it ends, never across the 1.5 s gap
+    (longer than the default 0.8 s), the two sides of the gap stored as two agents (track * 1000 +
+    piece); positions exact for straight walks."""
     store = cm_store(tmp_path, 24.0, gap=(4.0, 5.5))
-    w1 = store.tracks("cm").filter(pl.col("agent_id") == 1)
+    w1 = store.tracks("cm").filter(pl.col("agent_id") // 1000 == 1).sort("frame")
     times = w1["time_s"].to_numpy()
     k = np.round(times / 0.4)
-    assert np.array_equal(times, k * 400 / 1000)  # exact grid values, not frame / fps
-    assert np.array_equal(w1["frame"].to_numpy(), np.round(times * 24).astype(np.int64))
-    assert (np.diff(w1["frame"].to_numpy()) > 0).all()
+    assert np.array_equal(times, k * 400 / 1000)  # exact grid values
+    assert np.array_equal(w1["frame"].to_numpy(), (k * 48).astype(np.int64)) and np.allclose(times, w1["frame"].to_numpy() / 120.0, rtol=0, atol=1e-12)
+    assert sorted(set(w1["agent_id"].to_list())) == [1000, 1001]
+    assert w1.filter(pl.col("time_s") < 4.0)["agent_id"].unique().to_list() == [1000]
+    scene = store.scenes("cm")[0]
+    assert (scene.native_fps, scene.frame_step, scene.metadata["split_tracks"]) == (120.0, 48, 1)
     assert times.min() >= 0.5 and times.max() <= (12 * 24 - 1) / 24
     assert not ((times > 4.0) & (times < 5.5)).any()  # the gap is not bridged
     np.testing.assert_allclose(w1["x"].to_numpy(), (100 + 120 * (times - 0.5)) / 100, atol=1e-9)
@@ -429,7 +434,7 @@ def test_docs_example_end_to_end(tmp_path: Path, cli) -> None:
     commands = doc_commands()
     assert [c[0] for c in commands][:5] == ["ingest", "export", "tokenizer", "eval", "zero-shot"]
     out = [cli(*c, cwd=tmp_path).stdout for c in commands]
-    assert "walk: 1 scene files, 3 agents, 299 rows" in out[0]
+    assert "walk: 1 scene files, 4 agents, 299 rows" in out[0]  # pedestrian 2's gap at frame 400: two agents
     assert (tmp_path / "walk-corpus" / "walk-test-8-12-meter-nocontext.json").stat().st_size > 0
     assert (tmp_path / "walk-tokenizer" / "tokenizer.json").is_file()
     assert re.search(r"Linear\s+\d+\.\d+/\d+\.\d+", out[3])

@@ -14,7 +14,9 @@ What reading does, per scene (a file, or the rows of one value of the scene colu
 2. resample the source coordinates to the 0.4 s grid (``resample.method``, recorded in the scene's
    ``metadata["resampling"]``): ``none`` when the native step is 0.4 s, ``subsample`` when it divides
    0.4 s, else ``linear`` inside each track, never extrapolating and never across a gap longer than
-   ``resample.max_gap_s``; ``time_s`` is exact, ``frame`` the native frame rounded (strictly increasing);
+   ``resample.max_gap_s``; ``time_s`` is exact and ``frame`` counts ticks of the track convention's clock
+   (docs/data-layout.md: the native frames where 0.4 s is a whole number of them, else a multiple of
+   the rate); a track left with a gap is cut into pieces with their own ids (``track * 1000 + piece``);
 3. make metres (units, scale or homography, axis swap/flip) and pixels (through the homography,
    when there is one).
 """
@@ -47,7 +49,7 @@ from trajprep.readers.base import (
     load_homography_txt,
     map_points,
 )
-from trajprep.readers.resample import resample_tracks
+from trajprep.readers.resample import cut_metadata, cut_scene_gaps, frame_clock, resample_tracks
 from trajprep.readers.spec import STEP_S, UNITS_TO_METRES, DatasetSpec, FilesSpec, SceneSettings, SpecError, SplitDef, check_matrix, parse_spec
 from trajprep.readers.text import (
     _NOT_NUMERIC_TEXT,
@@ -371,6 +373,9 @@ def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_p
         agents, xy, lines = agents_out, xy_out, lines[left]
         classes = None if classes is None else classes[left]
         frame_step = max(1, round(grid_frames))
+    if times is not None:  # the track convention's clock (docs/data-layout.md): time_s = frame / fps, frames a whole step apart
+        clock_ticks = frame_clock(fps)
+        frames, fps, frame_step = np.round(times * clock_ticks.hz).astype(np.int64), clock_ticks.hz, clock_ticks.step
     record = {
         "method": method, "native_step_s": round(native_s, 12), "max_gap_s": s.max_gap_s if method == "linear" else None,
         "rows_in": n_in, "rows_out": int(len(frames)), "interpolated_rows": int(generated.sum()),
@@ -518,6 +523,7 @@ class SpecReader(Reader):
                 raise InputFormatError(sf.path, None, sf.scene, "no rows left for this scene (after keep_classes / missing positions)")
             check_track_order(sf.path, rows.clock, rows.agents, rows.lines)
             out, resampling, fps, frame_step = resample_scene(rows, s, clock_is_frame, spec.path, key)
+            out["agents"], piece = cut_scene_gaps(out["frames"], out["agents"], frame_step, path=sf.path, lines=out["lines"])
             h_world = self._homography(data_root, s, sf.scene, group or sf.scene, key)
             axes = s.axis_matrix()
             raw = out["xy"]
@@ -544,6 +550,8 @@ class SpecReader(Reader):
             if resampling["method"] == "linear":  # rounded native frames: still one row per (agent, frame), in time order
                 check_track_order(sf.path, out["frames"], out["agents"], np.arange(len(out["frames"])))
             metadata: dict[str, Any] = {"resampling": resampling, "spec": {"dataset": spec.name, "files": sf.files.index}}
+            if piece is not None:  # a track with a gap: pieces with their own ids (the track convention)
+                metadata.update(cut_metadata(out["agents"], piece))
             if s.units != "m" and s.units != "px":
                 metadata["source_units"] = s.units
             if rows.missing:
