@@ -141,3 +141,14 @@ def test_spec_dataset_follows_the_convention(tmp_path: Path, fps: float, cli) ->
         assert (scene.native_fps, scene.frame_step) == (45.0, 18)
         assert sorted(set(t["agent_id"].to_list())) == [1, 2] and "agent_id" not in scene.metadata
         assert (t["frame"] % 18 == 0).all() and np.allclose(t["x"].to_numpy()[t["agent_id"].to_numpy() == 1], t["time_s"].to_numpy()[: t.height // 2], atol=1e-4)
+
+
+@pytest.mark.parametrize("spec", ["trajnet2018", "eth-ucy"])
+def test_shipped_specs_follow_the_convention(spec: str, data_root: Path, tmp_path: Path, cli) -> None:
+    """The shipped specs (trajprep/specs/), ingested from the data root by the real CLI: every scene
+    follows the convention; their sources have no gap, so the file's ids are kept."""
+    cli("ingest", "--data", data_root, "--out", tmp_path / "store", "--spec", spec)
+    store = TrackStore.open(tmp_path / "store")
+    (dataset,) = store.datasets
+    assert convention_breaks(store, dataset) == []
+    assert not any("agent_id" in s.metadata for s in store.scenes(dataset))
