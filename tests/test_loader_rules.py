@@ -116,6 +116,8 @@ def check_trajnetpp(store_path: Path, out: Path, split: str, phase_names: list[s
         frames = np.unique(rows[:, 0]).astype(np.int64)
         scenes = list(reader.scenes_by_id.values())
         assert len(scenes) == want.num_peds, rel
+        if not scenes:  # a run file without a window: its rows are written, no scene
+            continue
         start = np.array([s.start for s in scenes], dtype=np.int64)
         end = np.array([s.end for s in scenes], dtype=np.int64)
         primary = np.array([s.pedestrian for s in scenes], dtype=np.int64)
