@@ -22,6 +22,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import polars as pl
 import pytest
 import trajnetplusplustools as tnt
 
@@ -40,7 +41,7 @@ def sgan_sequences(path: Path, window: WindowOptions) -> dict[str, np.ndarray]:
     real loader would fail (a pedestrian at a sequence's first and last frame without exactly one row
     at each frame between)."""
     seq_len, min_ped = window.seq_len, window.min_peds - 1  # trajprep's "at least n" is the loader's "> n - 1"
-    data = np.loadtxt(path, delimiter="\t", ndmin=2)
+    data = pl.read_csv(path, separator="\t", has_header=False, schema={c: pl.Float64 for c in "fpxy"}).to_numpy()  # the loader: float(token) of each field
     frames = np.unique(data[:, 0])
     fi = np.searchsorted(frames, data[:, 0])
     order = np.lexsort((fi, data[:, 1]))
