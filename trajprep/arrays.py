@@ -44,3 +44,22 @@ def runs_of_sorted(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     s = np.asarray(values).ravel()
     first = np.flatnonzero(_new_value(s))
     return s[first], first, np.diff(np.append(first, s.shape[0]))
+
+
+def lexsort_unless_sorted(minor: np.ndarray, major: np.ndarray) -> np.ndarray | slice:
+    """``np.lexsort((minor, major))``, or ``slice(None)`` when the rows already are in that order
+    (strictly increasing ``minor`` within each run of ``major``): readers hand rows over in store
+    order (agent, frame), and a 2 M-row lexsort is ~0.15 s a call where this check is ~10 ms.
+
+    >>> lexsort_unless_sorted(np.array([0, 1, 0]), np.array([1, 1, 2]))
+    slice(None, None, None)
+    >>> lexsort_unless_sorted(np.array([1, 0]), np.array([1, 1])).tolist()
+    [1, 0]
+    """
+    minor, major = np.asarray(minor), np.asarray(major)
+    if minor.size < 2:
+        return slice(None)
+    up = major[1:] > major[:-1]
+    if bool(np.all(up | ((major[1:] == major[:-1]) & (minor[1:] > minor[:-1])))):
+        return slice(None)
+    return np.lexsort((minor, major))

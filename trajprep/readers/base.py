@@ -29,6 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 import polars as pl
 
+from trajprep.arrays import lexsort_unless_sorted
 from trajprep.errors import InputFormatError, TrajprepError
 from trajprep.geometry import apply_homography
 from trajprep.readers.text import MAX_ABS_COORDINATE, check_readable, parse_numeric_table
@@ -272,13 +273,13 @@ def check_track_convention(tracks: pl.DataFrame, record: SceneRecord) -> None:
         return
     frames = tracks["frame"].to_numpy()
     agents = tracks["agent_id"].to_numpy()
-    order = np.lexsort((frames, agents))
+    order = lexsort_unless_sorted(frames, agents)
     f, a = frames[order], agents[order]
     same = a[1:] == a[:-1]
     bad = np.flatnonzero(same & (f[1:] - f[:-1] != record.frame_step))
     if bad.size:
         i = int(bad[0])
-        line = int(tracks["source_line"].to_numpy()[order[i + 1]])
+        line = int(tracks["source_line"].to_numpy()[order][i + 1])
         raise InputFormatError(
             record.source_file, line, f"agent {int(a[i])}: frame {int(f[i])} then {int(f[i + 1])}",
             f"two rows of one agent {int(f[i + 1] - f[i])} frames apart, not one step ({record.frame_step}): "

@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from trajprep.arrays import lexsort_unless_sorted
+
 
 def group_bounds(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(first index, length) of each run of equal values in a sorted key array."""
@@ -304,7 +306,7 @@ def cut_scene_gaps(frames: np.ndarray, agents: np.ndarray, step: int, *, path: P
     [1001, 1000, 1000, 2000]
     """
     frames, agents = np.asarray(frames), np.asarray(agents)
-    order = np.lexsort((frames, agents))
+    order = lexsort_unless_sorted(frames, agents)
     sorted_piece = track_pieces(agents[order], frames[order], step)
     if not sorted_piece.any():
         return agents, None
