@@ -51,6 +51,24 @@ def api_key_from_env(name: str) -> str | None:
     return api_key
 
 
+def client_summary(head: str, stats) -> str:
+    """The figures line of a server client's run (zero-shot, predict): ``head`` (what finished), then
+    requests, tokens and 429s re-sent."""
+    text = (
+        f"{head}, {stats.requests:,} requests, "
+        f"{stats.tokens:,} tokens ({stats.prompt_tokens:,} prompt + {stats.completion_tokens:,} completion)"
+    )
+    if stats.rate_limited:
+        text += f", {stats.rate_limited:,} rate-limited (429) re-sent"
+    return text
+
+
+def counts_in_order(counts: dict[str, int], order: Sequence[str]) -> str:
+    """``"3 valid, 1 empty"``: counts by name, the names of ``order`` first in its order, others after."""
+    names = sorted(counts, key=lambda r: (order.index(r) if r in order else len(order), r))
+    return ", ".join(f"{counts[r]:,} {r}" for r in names)
+
+
 class ClientProgress:
     """Progress of a server client's run (zero-shot, predict) with its figures beside the counts
     (trajprep.progress: a bar on a terminal, else a line per 10 % or 30 s)."""

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from trajprep.commands.common import ClientProgress, api_key_from_env, prune_option, report_others
+from trajprep.commands.common import ClientProgress, api_key_from_env, client_summary, counts_in_order, prune_option, report_others
 
 
 @click.command("predict")
@@ -93,18 +93,11 @@ def predict(
         )
     finally:
         bar.close()
-    summary = (
-        f"{stats.done:,} records answered ({stats.answers:,} answers), {stats.requests:,} requests, "
-        f"{stats.tokens:,} tokens ({stats.prompt_tokens:,} prompt + {stats.completion_tokens:,} completion)"
-    )
-    if stats.rate_limited:
-        summary += f", {stats.rate_limited:,} rate-limited (429) re-sent"
-    click.echo(f"{summary} -> {target}")
+    click.echo(f"{client_summary(f'{stats.done:,} records answered ({stats.answers:,} answers)', stats)} -> {target}")
     if stats.reasons:
         from trajprep.predict.run import VERDICTS
 
-        order = sorted(stats.reasons, key=lambda r: (VERDICTS.index(r) if r in VERDICTS else len(VERDICTS), r))
-        click.echo("answers: " + ", ".join(f"{stats.reasons[r]:,} {r}" for r in order))
+        click.echo("answers: " + counts_in_order(stats.reasons, VERDICTS))
     if stats.n_honoured is not None:
         click.echo(f"n: {'honoured' if stats.n_honoured else 'not honoured (one answer per request)'} by the server")
     if stats.reasons.get("length"):

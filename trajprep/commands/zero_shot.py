@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from trajprep.commands.common import ClientProgress, api_key_from_env, names, prune_option, report_others, store_option
+from trajprep.commands.common import ClientProgress, api_key_from_env, client_summary, counts_in_order, names, prune_option, report_others, store_option
 from trajprep.splits import SPLIT_HELP
 
 
@@ -121,18 +121,11 @@ def run(
         )
     finally:
         bar.close()
-    summary = (
-        f"{stats.done:,} conversations finished ({stats.gave_up:,} given up), {stats.requests:,} requests, "
-        f"{stats.tokens:,} tokens ({stats.prompt_tokens:,} prompt + {stats.completion_tokens:,} completion)"
-    )
-    if stats.rate_limited:
-        summary += f", {stats.rate_limited:,} rate-limited (429) re-sent"
-    click.echo(f"{summary} -> {Path(out) / 'dump.jsonl'}")
+    click.echo(f"{client_summary(f'{stats.done:,} conversations finished ({stats.gave_up:,} given up)', stats)} -> {Path(out) / 'dump.jsonl'}")
     if stats.reasons:
         from trajprep.zero.protocol import REASONS
 
-        order = sorted(stats.reasons, key=lambda r: (REASONS.index(r) if r in REASONS else len(REASONS), r))
-        click.echo("verdicts: " + ", ".join(f"{stats.reasons[r]:,} {r}" for r in order))
+        click.echo("verdicts: " + counts_in_order(stats.reasons, REASONS))
     if stats.length_cut:
         limit = f"--max-tokens {max_tokens}" if max_tokens else "the server's own limit (no --max-tokens sent)"
         click.echo(
