@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import ctypes
 
-import llvmlite.binding as llvm
 import numpy as np
+
+from trajprep.llvm_jit import compile_ir
 
 
 # write_rows(data1, start1, length1, n1, data2, start2, length2, pattern, n_aug, cols, offset, n_off,
@@ -161,16 +162,7 @@ _SIGNATURE = ctypes.CFUNCTYPE(_I64, _P, _P, _P, _I64, _P, _P, _P, _P, _I64, _I64
 
 def _compile() -> tuple[object, object]:
     """(engine, function): the engine owns the machine code and must outlive the function."""
-    llvm.initialize_native_target()
-    llvm.initialize_native_asmprinter()
-    module = llvm.parse_assembly(_IR)
-    module.verify()
-    machine = llvm.Target.from_default_triple().create_target_machine(opt=3)
-    if hasattr(llvm, "create_pass_builder"):  # llvmlite >= 0.44; older ones still get codegen at -O3
-        passes = llvm.create_pass_builder(machine, llvm.PipelineTuningOptions(speed_level=3))
-        passes.getModulePassManager().run(module, passes)
-    engine = llvm.create_mcjit_compiler(module, machine)
-    engine.finalize_object()
+    engine = compile_ir(_IR)
     return engine, _SIGNATURE(engine.get_function_address("write_rows"))
 
 

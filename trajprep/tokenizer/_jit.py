@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import ctypes
 
-import llvmlite.binding as llvm
 import numpy as np
+
+from trajprep.llvm_jit import compile_ir
 
 # Table slot, four i64: [word1, word2, length, count]; length 0 = free (pieces are never empty).
 # A piece over 16 bytes keeps [its 64-bit hash, its offset in the arena, length, count].
@@ -628,19 +629,7 @@ _REHASH = ctypes.CFUNCTYPE(None, _P, _I64, _P, _I64)
 
 def _compile() -> tuple[object, object, object, object]:
     """(engine, find_spans, count_spans, rehash): the engine owns the machine code and must outlive them."""
-    llvm.initialize_native_target()
-    llvm.initialize_native_asmprinter()
-    libc = ctypes.CDLL(None)
-    for name in ("memchr", "memrchr"):  # resolved explicitly: MCJIT's own lookup is platform-dependent
-        llvm.add_symbol(name, ctypes.cast(getattr(libc, name), ctypes.c_void_p).value)
-    module = llvm.parse_assembly(_IR)
-    module.verify()
-    machine = llvm.Target.from_default_triple().create_target_machine(opt=3)
-    if hasattr(llvm, "create_pass_builder"):
-        passes = llvm.create_pass_builder(machine, llvm.PipelineTuningOptions(speed_level=3))
-        passes.getModulePassManager().run(module, passes)
-    engine = llvm.create_mcjit_compiler(module, machine)
-    engine.finalize_object()
+    engine = compile_ir(_IR, libc_symbols=("memchr", "memrchr"))
     return (
         engine,
         _FIND(engine.get_function_address("find_spans")),
