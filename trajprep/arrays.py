@@ -49,7 +49,7 @@ def runs_of_sorted(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
 def lexsort_unless_sorted(minor: np.ndarray, major: np.ndarray) -> np.ndarray | slice:
     """``np.lexsort((minor, major))``, or ``slice(None)`` when the rows already are in that order
     (strictly increasing ``minor`` within each run of ``major``): readers hand rows over in store
-    order (agent, frame), and a 2 M-row lexsort is ~0.15 s a call where this check is ~10 ms.
+    order (agent, frame), and a 2 M-row lexsort is ~0.15 s a call where this check is ~0.05 s.
 
     >>> lexsort_unless_sorted(np.array([0, 1, 0]), np.array([1, 1, 2]))
     slice(None, None, None)
