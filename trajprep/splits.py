@@ -16,13 +16,15 @@ from types import MappingProxyType
 import polars as pl
 
 from trajprep.errors import SplitError
+from trajprep.integrity import decoding
 from trajprep.readers import READERS, Reader
 from trajprep.readers.base import SplitPart, SplitSpec
 # Re-exported: the split functions live with the readers that register them.
 from trajprep.readers.eth_ucy import ETH_UCY_SCENES, LEAVE_ONE_OUT_TEST, leave_one_out_parts
 from trajprep.readers.gcs import GCS_RATIOS, gcs_parts, gcs_time_boundaries
 from trajprep.readers.sdd_trajnet import trajnet_parts
-from trajprep.store import TrackStore
+from trajprep.schema import TRACK_SCHEMA, conform
+from trajprep.store import TrackStore, dataset_file
 
 
 def registered_splits(readers: Sequence[type[Reader]] = READERS) -> dict[str, SplitSpec]:
@@ -59,15 +61,36 @@ def get_split(name: str | SplitSpec, readers: Sequence[type[Reader]] = READERS, 
     return splits[name]
 
 
-def split_tracks(store: TrackStore, part: SplitPart, columns: Sequence[str] | None = None) -> pl.DataFrame:
-    """The tracks of one split part, sorted by (agent, frame); ``columns``: only these (and ``frame``)."""
+def split_tracks(
+    store: TrackStore, part: SplitPart, columns: Sequence[str] | None = None, frames: tuple[int, int] | None = None
+) -> pl.DataFrame:
+    """The tracks of one split part, sorted by (agent, frame); ``columns``: only these (and ``frame``);
+    ``frames``: only the rows of frames ``lo <= frame <= hi`` (read without the rest of the part: the
+    file's row-group statistics skip what lies outside where the rows allow it)."""
     if columns is not None:
         needed = ("frame", "agent_id") if part.by_agent else ("frame",)
         columns = (*(c for c in needed if c not in columns), *columns)
-    return part.select(store.tracks(part.dataset, part.scene, part.subset, columns))
+    if frames is None:
+        return part.select(store.tracks(part.dataset, part.scene, part.subset, columns))
+    lo, hi = frames
+    lazy = part.select(_scene_scan(store, part).filter(pl.col("frame").is_between(lo, hi)))
+    schema = TRACK_SCHEMA if columns is None else {c: TRACK_SCHEMA[c] for c in columns}
+    with decoding(store.root / dataset_file(part.dataset), store.repair_command(dataset_file(part.dataset))):
+        return conform(lazy.select(list(schema)).collect(), schema)
+
+
+def _scene_scan(store: TrackStore, part: SplitPart) -> pl.LazyFrame:
+    return store.scan(part.dataset).filter((pl.col("scene") == part.scene) & (pl.col("subset") == part.subset))
+
+
+def part_frame_counts(store: TrackStore, part: SplitPart) -> pl.DataFrame:
+    """``frame`` (ascending, distinct) and ``rows`` (track rows at it) of one split part."""
+    lazy = part.select(_scene_scan(store, part).select("frame", "agent_id"))
+    with decoding(store.root / dataset_file(part.dataset), store.repair_command(dataset_file(part.dataset))):
+        return lazy.group_by("frame").agg(pl.len().alias("rows")).sort("frame").collect()
 
 
 __all__ = [
     "ETH_UCY_SCENES", "GCS_RATIOS", "LEAVE_ONE_OUT_TEST", "SPLITS", "SPLIT_HELP", "SplitPart", "SplitSpec",
-    "gcs_parts", "gcs_time_boundaries", "get_split", "leave_one_out_parts", "registered_splits", "split_tracks", "trajnet_parts",
+    "gcs_parts", "gcs_time_boundaries", "get_split", "leave_one_out_parts", "part_frame_counts", "registered_splits", "split_tracks", "trajnet_parts",
 ]

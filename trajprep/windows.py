@@ -15,6 +15,7 @@ float32; a window is kept with at least 2 such pedestrians.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -134,10 +135,13 @@ def build_windows(
     *,
     scene: str,
     options: WindowOptions = WindowOptions(),
+    window_limit: int | None = None,
 ) -> Windows:
     """Windows of one scene file from its rows (any order; at most one row per (frame, agent)).
 
     Vectorised: each agent's maximal runs of consecutive frame indices yield its windows directly.
+    ``window_limit``: only the windows starting at the first ``window_limit`` frames (a chunk of a
+    scene, whose rows reach ``seq_len - 1`` frames further: :func:`phase_segments`).
     """
     frames = np.asarray(frames, dtype=np.int64)
     agents = np.asarray(agents, dtype=np.int64)
@@ -163,6 +167,9 @@ def build_windows(
     within = np.arange(total) - np.repeat(np.cumsum(per_run) - per_run, per_run)
     first_row = np.repeat(run_start, per_run) + within
     k = fidx_s[first_row]
+    if window_limit is not None:
+        keep = k < window_limit
+        first_row, k = first_row[keep], k[keep]
     if options.stride > 1:
         keep = k % options.stride == 0
         first_row, k = first_row[keep], k[keep]
@@ -219,15 +226,18 @@ def concat_windows(parts: list[Windows]) -> Windows:
     )
 
 
-def windows_from_tracks(tracks: pl.DataFrame, scene: str, options: WindowOptions = WindowOptions(), *, pixels: bool = False) -> Windows:
-    """Windows of one stored scene file (track-store rows), in metres or (``pixels``) image pixels."""
+def windows_from_tracks(
+    tracks: pl.DataFrame, scene: str, options: WindowOptions = WindowOptions(), *, pixels: bool = False, window_limit: int | None = None
+) -> Windows:
+    """Windows of one stored scene file (track-store rows), in metres or (``pixels``) image pixels
+    (``window_limit``: of a chunk of it, :func:`build_windows`)."""
     cols = ("px", "py") if pixels else ("x", "y")
     xy = tracks.select(cols).to_numpy()
     if xy.size and np.isnan(xy).any():
         from trajprep.errors import StoreError
 
         raise StoreError(f"scene {scene}: {'pixel' if pixels else 'metre'} coordinates unknown for some rows")
-    return build_windows(tracks["frame"].to_numpy(), tracks["agent_id"].to_numpy(), xy, scene=scene, options=options)
+    return build_windows(tracks["frame"].to_numpy(), tracks["agent_id"].to_numpy(), xy, scene=scene, options=options, window_limit=window_limit)
 
 
 def part_windows(store, parts, options: WindowOptions = WindowOptions(), *, pixels: bool = False, columns=None) -> list[Windows]:
@@ -246,6 +256,109 @@ def phase_windows(store, split: "str | SplitSpec", fold: str, phase: str, option
     return concat_windows(part_windows(store, get_split(split, store=store).parts(store, fold, phase), options, pixels=pixels))
 
 
+# Track rows one segment of a phase reads at most (plus one chunk's seq_len - 1 frames of overlap):
+# ~1 kB of windows, prompt sets and labels per target and ~0.8 targets per row of a crowd keep a
+# segment's working set near 2-3 GiB at most; a scene file under it is read whole, as always.
+SEGMENT_ROWS = 2_000_000
+
+
+@dataclass(frozen=True)
+class WindowSegment:
+    """Consecutive windows of a phase with their prompt sets: the phase, or a piece of it.
+
+    ``part[w]`` is window ``w``'s index in the phase's parts; ``first_window`` / ``first_target``: where
+    its first window / pedestrian-window sits in the whole phase (its rows are local: ``prompts``
+    and ``track_row`` count from the segment's own first row).
+    """
+
+    windows: Windows
+    prompts: PromptSets
+    part: np.ndarray
+    first_window: int
+    first_target: int
+
+
+def part_frame_rows(store, part) -> tuple[np.ndarray, np.ndarray]:
+    """(the part's sorted distinct frames, rows at each): what cutting it into chunks needs, read
+    from its frame (and agent) column alone."""
+    from trajprep.splits import part_frame_counts
+
+    counts = part_frame_counts(store, part)
+    return counts["frame"].to_numpy(), counts["rows"].to_numpy()
+
+
+def chunk_starts(rows_per_frame: np.ndarray, options: WindowOptions, max_rows: int) -> np.ndarray:
+    """The first window (frame index) of each chunk of a scene file, then the end: chunk ``c`` holds
+    the windows starting at frames ``[s[c], s[c+1])`` and reads their rows up to ``seq_len - 1``
+    frames further, at most ``max_rows`` of them (or one stride of windows where a single one
+    needs more). Chunks start at multiples of the stride, so a chunk keeps the windows the whole
+    file keeps."""
+    F = rows_per_frame.size
+    last = F - options.seq_len + 1  # windows start at frame indices 0 .. last - 1
+    if last <= 0:
+        return np.array([0, 0], dtype=np.int64)
+    cum = np.concatenate([[0], np.cumsum(rows_per_frame, dtype=np.int64)])
+    starts = [0]
+    while starts[-1] < last:
+        k0 = starts[-1]
+        reach = int(np.searchsorted(cum, cum[k0] + max_rows, side="right")) - 1  # frames k0..reach-1 fit
+        k1 = reach - (options.seq_len - 1)
+        k1 = k0 + max(options.stride, (k1 - k0) // options.stride * options.stride)
+        starts.append(min(k1, last))
+    return np.asarray(starts, dtype=np.int64)
+
+
+def phase_segments(
+    store, parts, options: WindowOptions = WindowOptions(), *, train: bool, pixels: bool = False,
+    columns=None, max_rows: int = SEGMENT_ROWS,
+) -> Iterator[WindowSegment]:
+    """The windows and prompt sets of a phase's ``parts`` in segments of at most ~``max_rows`` track
+    rows, in phase order: whole scene files together while they fit, a larger one in chunks of frames
+    (``seq_len - 1`` frames of overlap, so a chunk has exactly the whole file's windows that start
+    in it). Concatenated, the segments are the whole phase's windows and prompt sets bit for bit
+    (the train shuffle draws from one generator across segments); labels, which read only their own
+    window, are the phase's too. One segment when the phase fits: then the same arrays as
+    :func:`phase_windows` + :func:`phase_prompts`.
+    """
+    from trajprep.splits import split_tracks
+
+    args = () if columns is None else (columns,)
+    rng = np.random.RandomState(TRAIN_SHUFFLE_SEED) if train else None
+    pending: list[tuple[int, Windows]] = []
+    pending_rows = 0
+    first_window = first_target = 0
+
+    def segment(pieces: list[tuple[int, Windows]]) -> WindowSegment:
+        nonlocal first_window, first_target
+        windows = concat_windows([w for _, w in pieces])
+        part = np.concatenate([np.full(w.num_windows, i, dtype=np.int64) for i, w in pieces]) if pieces else np.zeros(0, dtype=np.int64)
+        out = WindowSegment(windows, phase_prompts(windows, train=train, rng=rng), part, first_window, first_target)
+        first_window += windows.num_windows
+        first_target += windows.num_peds
+        return out
+
+    for i, part in enumerate(parts):
+        scene_rows = store.scene(part.dataset, part.scene, part.subset).rows
+        if scene_rows <= max_rows:
+            if pending and pending_rows + scene_rows > max_rows:
+                yield segment(pending)
+                pending, pending_rows = [], 0
+            pending.append((i, windows_from_tracks(split_tracks(store, part, *args), part.scene, options, pixels=pixels)))
+            pending_rows += scene_rows
+            continue
+        if pending:
+            yield segment(pending)
+            pending, pending_rows = [], 0
+        frames, rows = part_frame_rows(store, part)
+        starts = chunk_starts(rows, options, max_rows)
+        for k0, k1 in zip(starts[:-1], starts[1:]):
+            hi = frames[min(int(k1) + options.seq_len - 2, frames.size - 1)]
+            tracks = split_tracks(store, part, *args, frames=(int(frames[k0]), int(hi)))
+            yield segment([(i, windows_from_tracks(tracks, part.scene, options, pixels=pixels, window_limit=int(k1 - k0)))])
+    if pending or first_window == 0:
+        yield segment(pending)
+
+
 @dataclass(frozen=True)
 class PromptSets:
     """For each target: the target and its nearest neighbours, as rows of the ``Windows`` arrays.
@@ -261,13 +374,16 @@ class PromptSets:
 TRAIN_SHUFFLE_SEED = 0
 
 
-def phase_prompts(windows: Windows, *, train: bool) -> PromptSets:
+def phase_prompts(windows: Windows, *, train: bool, rng: np.random.RandomState | None = None) -> PromptSets:
     """Prompt sets as the corpus has them: the seeded neighbour shuffle in the train phase only
-    (labels, plots and export all take them from here, so their labels agree)."""
-    return prompt_sets(windows, shuffle_seed=TRAIN_SHUFFLE_SEED if train else None)
+    (labels, plots and export all take them from here, so their labels agree). ``rng``: the phase's
+    shuffle generator where the phase comes in segments (:func:`phase_segments`), else a fresh one."""
+    if not train:
+        return prompt_sets(windows)
+    return prompt_sets(windows, shuffle_seed=TRAIN_SHUFFLE_SEED if rng is None else rng)
 
 
-def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: int = MAX_PROMPT_PEDS) -> PromptSets:
+def prompt_sets(windows: Windows, *, shuffle_seed: int | np.random.RandomState | None = None, max_peds: int = MAX_PROMPT_PEDS) -> PromptSets:
     """Neighbours ranked by distance at the last observed step (the paper's order).
 
     The paper takes ``argsort(dist)[1:max_peds]`` with numpy's default sort on float32 distances
@@ -276,7 +392,8 @@ def prompt_sets(windows: Windows, *, shuffle_seed: int | None = None, max_peds: 
     paper's full sort only for targets whose nearest ranks are not certain (:func:`_nearest_tree`),
     so a target costs about the same in a crowd of 1,000 as in one of 20. With ``shuffle_seed`` (the
     train phase), ``np.random.shuffle(near[1:])`` is replayed with the legacy global RNG seeded
-    once: one call per target, in target order.
+    once: one call per target, in target order (a ``RandomState`` instead of a seed goes on from where
+    it is: the segments of one phase, :func:`phase_segments`, draw what the whole phase would).
     """
     P = windows.num_peds
     members = np.full((P, max_peds), -1, dtype=np.int64)
@@ -394,9 +511,10 @@ def _nearest_tree(pos: np.ndarray, offsets: np.ndarray, win: np.ndarray, max_ped
     return rows, near
 
 
-def shuffle_neighbours(members: np.ndarray, size: np.ndarray, seed: int) -> None:
-    """In place: for each target in order, ``np.random.shuffle(near[1:])`` under ``np.random.seed(seed)``."""
-    rng = np.random.RandomState(seed)
+def shuffle_neighbours(members: np.ndarray, size: np.ndarray, seed: int | np.random.RandomState) -> None:
+    """In place: for each target in order, ``np.random.shuffle(near[1:])`` under ``np.random.seed(seed)``
+    (or with ``seed``, a ``RandomState``, as it is)."""
+    rng = seed if isinstance(seed, np.random.RandomState) else np.random.RandomState(seed)
     for p in range(members.shape[0]):
         tail = members[p, 2 : size[p]]
         rng.shuffle(tail)
