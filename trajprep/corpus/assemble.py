@@ -90,6 +90,8 @@ class FileContext:
     labels: Mapping[str, np.ndarray] | None  # label name -> (P,) codes (the coded tasks' labels)
     tasks: TaskRegistry = TASKS
     chat: ChatForm | None = None  # chat records (turns) instead of the paper's observation / forecast
+    # the phase's index of target 0 (a segment of a larger phase): record ids count from it
+    first_target: int = 0
 
     @property
     def num_targets(self) -> int:
@@ -117,9 +119,12 @@ def _json_column(values: TargetValues, numbers: NumberFormatter) -> ByteColumn |
 
 def file_context(
     phase: PhaseInput, variant: Variant, captions: Sequence[str] | None, labels: object | None, tasks: TaskRegistry = TASKS,
-    chat: ChatForm | None = None,
+    chat: ChatForm | None = None, kinds: Sequence[str] | None = None,
 ) -> FileContext:
-    """Gather the arrays and per-target strings of one file (per target, not per record)."""
+    """Gather the arrays and per-target strings of one file (per target, not per record).
+
+    ``kinds``: the task types the context will make chunks of (default: all of the variant's), so
+    ``labels`` need hold only theirs (a segmented export builds a context per type and segment)."""
     w = phase.windows
     coords: Coordinates = phase.coordinates(variant.units)
     scene = phase.target_scene
@@ -131,7 +136,7 @@ def file_context(
     escaped = [_json_text(c) for c in captions] if needs_caption else [b""] * len(phase.scenes)
     positions, first_row = position_table(coords.traj, flip_centre, w.track_row)
     label_arrays = None
-    needed = [tasks[k].label for k in tasks.for_variant(variant.multimodal) if tasks[k].coded]
+    needed = [tasks[k].label for k in (tasks.for_variant(variant.multimodal) if kinds is None else kinds) if tasks[k].coded]
     if needed:
         if labels is None:
             raise TrajprepError(f"variant {variant.name} needs labels")
@@ -153,6 +158,7 @@ def file_context(
         labels=label_arrays,
         tasks=tasks,
         chat=chat,
+        first_target=phase.first_target,
     )
 
 
@@ -323,6 +329,10 @@ class ChunkAssembler:
     kernel: PieceKernel = field(default_factory=PieceKernel)
     cache_bytes: int = COORDINATE_CACHE_BYTES
     _cache: dict = field(default_factory=dict, repr=False)
+
+    def forget(self) -> None:
+        """Drop the kept coordinates (and the contexts they keep alive)."""
+        self._cache.clear()
 
     def chunk(self, ctx: FileContext, kind: str, start: int, stop: int) -> np.ndarray:
         """(bytes,) uint8: the lines of type ``kind`` for targets ``start:stop``."""
@@ -547,7 +557,8 @@ class _RecordPieces:
         for i, entry in enumerate(record_fields(self.ctx.chat)):
             self.const((b'{"' if i == 0 else b', "') + entry.key.encode() + b'": ')
             if entry.kind == RECORD:
-                n = np.arange(self.start * self.A, self.stop * self.A) if self.task.augmented else np.arange(self.start, self.stop)
+                first = self.ctx.first_target  # a segment's ids go on from the phase's earlier targets
+                n = np.arange((first + self.start) * self.A, (first + self.stop) * self.A) if self.task.augmented else np.arange(first + self.start, first + self.stop)
                 ids = self.numbers.integer(n)
                 self.block(np.arange(self.A)[:, None], self.pool.add_rows(ids.data, ids.start, ids.length) + np.arange(self.n_t) * self.A)
             elif entry.kind == CONSTANT:

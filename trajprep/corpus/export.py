@@ -31,7 +31,7 @@ from trajprep import __version__
 from trajprep.corpus.assemble import DeferredLabels, FileContext, file_context
 from trajprep.corpus.card import dataset_card
 from trajprep.corpus.chat import CHAT_FORMATS, DEFAULT_FRAMING, ChatForm
-from trajprep.corpus.inputs import SceneInfo, load_phase, store_captions
+from trajprep.corpus.inputs import SceneInfo, load_phase, segmented, store_captions
 from trajprep.corpus.kernel import compile_in_background
 from trajprep.corpus.variants import VARIANTS, Variant
 from trajprep.corpus.shards import shard_name, shard_segments
@@ -43,7 +43,7 @@ from trajprep.paths import sha256_file
 from trajprep.splits import SplitPart, get_split
 from trajprep.store import TrackStore, dataset_file
 from trajprep.tasks import TASKS, TaskRegistry
-from trajprep.windows import WindowOptions
+from trajprep.windows import SEGMENT_ROWS, WindowOptions
 
 MANIFEST = "manifest.json"
 CARD = "README.md"
@@ -136,6 +136,9 @@ class ExportOptions:
         return ChatForm(self.format, self.chat_framing, self.system_prompt) if self.format in CHAT_FORMATS else None
 
     space_check: bool = True       # refuse before writing when the filesystem lacks the room
+    # A phase whose scene files hold more track rows is exported in segments of about this many
+    # (bounded memory, the same bytes: trajprep.corpus.segmented); the built-in datasets are far below.
+    segment_rows: int = SEGMENT_ROWS
     # The files other selections (folds, phases, variants, compressions) wrote into the directory
     # are kept; prune removes them once this run's files are in place (docs/reliability.md).
     prune: bool = False
@@ -545,6 +548,8 @@ class Exporter:
         caption_texts, names, keys, todo, results = plan.caption_texts, plan.names, plan.keys, plan.todo, plan.results
         if not todo:
             return [results[v] for v in variants]
+        if segmented(self.store, spec.parts, self.options.segment_rows):
+            return self._export_segmented(spec, plan, progress)
         # Worker processes pay off for the 200x train files; a val/test file is built faster in-process,
         # where its six record types reuse the same formatted coordinates.
         jobs = self.options.jobs if spec.train else 1
@@ -552,7 +557,7 @@ class Exporter:
             compile_in_background()  # (worker processes compile before they fork)
         phase = load_phase(self.store, spec.parts, train=spec.train, options=self.options.window)
         if phase.num_targets == 0:
-            raise ExportError(f"{spec.fold} {spec.phase}: no window has {self.options.window.min_peds} pedestrians present for {self.options.window.seq_len} steps")
+            raise self._no_windows(spec)
         labels = None
         helper = None
         runner = None
@@ -598,21 +603,82 @@ class Exporter:
                 helper.shutdown(wait=True, cancel_futures=True)
         return [results[v] for v in variants]
 
-    def _plan(self, variant: Variant, ctx: FileContext) -> list[list[Chunk]]:
+    def _no_windows(self, spec: PhaseSpec) -> ExportError:
+        return ExportError(f"{spec.fold} {spec.phase}: no window has {self.options.window.min_peds} pedestrians present for {self.options.window.seq_len} steps")
+
+    def _export_segmented(self, spec: PhaseSpec, plan: PhasePlan, progress: Progress) -> list[FileResult]:
+        """:meth:`_export_phase` for a phase too large to hold (trajprep.corpus.segmented): one pass
+        counts its targets (and keeps its first segment, for the size estimate: that segment's
+        sampled bytes per target times the phase's targets), then every file is written chunk by
+        chunk from the segments' contexts, in-process."""
+        from trajprep.corpus.segmented import SegmentedPhase
+        from trajprep.corpus.writer import InlineRunner
+
+        options, variants, todo, results = self.options, self.options.variants, plan.todo, plan.results
+        phase = SegmentedPhase(self.store, spec.parts, spec.train, options.window, options.segment_rows, options.profile, options.tasks, options.chat)
+        layout = phase.layout()
+        targets, sample = layout.targets, layout.sample
+        del layout
+        if targets == 0:
+            raise self._no_windows(spec)
+        # one context of the first segment per file: the records per target, the estimate, the plan's task types
+        samples = {v: phase.context(sample, v, plan.caption_texts, self.options.tasks.for_variant(v.multimodal)) for v in todo}
+        estimates = {v: estimate_bytes(samples[v], options.compress) * targets // samples[v].num_targets for v in todo}
+        # --shard-size counts shards from this estimate (parquet: its zstd bytes), as _plan does
+        shard_codec = "zstd" if options.format == "parquet" else options.compress
+        shard_estimates = {v: estimates[v] if shard_codec == options.compress else estimate_bytes(samples[v], shard_codec) * targets // samples[v].num_targets for v in todo}
+        del sample
+        records = {v: sum(samples[v].records_per_target(k) for k in samples[v].task_names) * targets for v in todo}
+        if options.dry_run:
+            for v in todo:
+                results[v] = FileResult(plan.names[v], False, records[v], estimates[v], estimates[v] / PLAIN_BYTES_PER_SECOND, planned=True)
+            return [results[v] for v in variants]
+        roomy = sum(records.values()) * RECORD_BYTES_BOUND < free_bytes(self.out)
+        if options.space_check and not roomy:
+            self._check_space({plan.names[v]: estimates[v] for v in todo})
+        plans = {v: self._plan(v, samples[v], targets, shard_estimates[v]) for v in todo}
+        progress.add_total(sum(c.records for v in todo for shard in plans[v] for c in shard))
+        compile_in_background()
+        contexts: dict[str, FileContext] = {}
+        runner = InlineRunner(contexts)
+        ok = False
+        try:
+            for v in todo:
+                def make(seg, kind, v=v):
+                    return phase.context(seg, v, plan.caption_texts, (kind,))
+
+                def cut(chunks: list[Chunk]):
+                    return phase.chunks(chunks, contexts, make, runner.forget)
+
+                with processing(self.out / plan.names[v]):
+                    results[v] = self._write_file(spec, v, plan.names[v], plan.keys[v], samples[v], plans[v], runner, progress, targets, cut)
+            ok = True
+        finally:
+            runner.close(abort=not ok)
+        return [results[v] for v in variants]
+
+    def _plan(self, variant: Variant, ctx: FileContext, targets: int | None = None, estimate: int | None = None) -> list[list[Chunk]]:
         """The chunks of each output file of a variant: one list, or one per shard (the same for
-        every runner and engine: a compressed file's frames are its chunks)."""
+        every runner and engine: a compressed file's frames are its chunks). ``targets``, ``estimate``:
+        the phase's targets and the file's size (``--shard-size``) where ``ctx`` is one segment's."""
+        targets = ctx.num_targets if targets is None else targets
         count = self.options.shards
         if self.options.shard_bytes is not None:
-            count = max(1, -(-estimate_bytes(ctx, "zstd" if self.options.format == "parquet" else self.options.compress) // self.options.shard_bytes))
+            if estimate is None:
+                estimate = estimate_bytes(ctx, "zstd" if self.options.format == "parquet" else self.options.compress)
+            count = max(1, -(-estimate // self.options.shard_bytes))
         if count is None:
-            return [plan_chunks(variant.name, ctx)]
-        blocks = [(kind, ctx.records_per_target(kind), ctx.num_targets) for kind in ctx.task_names]
+            return [plan_chunks(variant.name, ctx, None, [(k, 0, targets) for k in ctx.task_names])]
+        blocks = [(kind, ctx.records_per_target(kind), targets) for kind in ctx.task_names]
         return [plan_chunks(variant.name, ctx, None, shard_segments(blocks, i, count)) for i in range(count)]
 
     def _write_file(
-        self, spec: PhaseSpec, variant: Variant, name: str, key: str, ctx: FileContext, shards: list[list[Chunk]], runner: Runner, progress: Progress
+        self, spec: PhaseSpec, variant: Variant, name: str, key: str, ctx: FileContext, shards: list[list[Chunk]], runner: Runner, progress: Progress,
+        targets: int | None = None, cut: Callable[[list[Chunk]], Iterable[Chunk]] | None = None,
     ) -> FileResult:
-        """Write one variant's file, or its shards (``len(shards) > 1`` or an explicit shard count)."""
+        """Write one variant's file, or its shards (``len(shards) > 1`` or an explicit shard count).
+        A segmented phase's (``ctx`` one segment's): its ``targets``, and ``cut`` turns a shard's
+        chunks into the segments' ones."""
         t0 = time.perf_counter()
         counts = {kind: 0 for kind in ctx.task_names}
         sharded = self.options.shards is not None or self.options.shard_bytes is not None
@@ -630,7 +696,7 @@ class Exporter:
             else:
                 sink_of = FileSink(self._out, file, self.options.compress, whole=whole, content_digest=self.options.content_digest)
             with sink_of as sink:
-                for chunk in runner.run(chunks, sink):
+                for chunk in runner.run(chunks if cut is None else cut(chunks), sink):
                     counts[chunk.kind] += chunk.records
                     progress.update(chunk.records)
             if sink.stats is None:
@@ -650,7 +716,7 @@ class Exporter:
             "format": self.options.format,
             "profile": self.options.profile if variant.multimodal else None,
             "augmentations": ctx.augmentations.count,
-            "targets": ctx.num_targets,
+            "targets": ctx.num_targets if targets is None else targets,
             "records": counts,
             "total_records": total,
             "bytes": sum(st.bytes for _, _, st in written),

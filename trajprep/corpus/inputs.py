@@ -8,7 +8,7 @@ type the paper formats: float32 metres, or int32 quarter-resolution pixels.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +17,7 @@ from trajprep.corpus.augment import metre_flip_centre, pixel_flip_centre, world_
 from trajprep.errors import TrajprepError
 from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
-from trajprep.windows import PromptSets, WindowOptions, Windows, concat_windows, part_windows, phase_prompts
+from trajprep.windows import SEGMENT_ROWS, PromptSets, WindowOptions, Windows, concat_windows, part_windows, phase_prompts, phase_segments
 
 # The track columns the windows are made from (pixels come from the metres through the homography).
 WINDOW_COLUMNS: tuple[str, ...] = ("frame", "agent_id", "x", "y")
@@ -63,6 +63,9 @@ class PhaseInput:
     window_scene: np.ndarray            # (W,) index into ``scenes``
     scenes: tuple[SceneInfo, ...]
     train: bool
+    # where the first target sits in the whole phase (a segment of it: :func:`phase_inputs`); the
+    # records' ids count from it
+    first_target: int = 0
     _coords: dict[str, Coordinates] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -103,6 +106,16 @@ def make_coordinates(phase: PhaseInput, units: str) -> Coordinates:
     return Coordinates("pixel", traj, centres)
 
 
+def phase_scenes(store: TrackStore, parts: Sequence[SplitPart]) -> tuple[SceneInfo, ...]:
+    """Each split part's scene metadata, in order."""
+    scenes = []
+    for part in parts:
+        meta = store.scene(part.dataset, part.scene, part.subset)
+        size = None if meta.image_width is None or meta.image_height is None else (int(meta.image_width), int(meta.image_height))
+        scenes.append(SceneInfo(part.dataset, part.scene, part.subset, meta.homography, size))
+    return tuple(scenes)
+
+
 def load_phase(
     store: TrackStore,
     parts: Sequence[SplitPart],
@@ -112,23 +125,51 @@ def load_phase(
 ) -> PhaseInput:
     """Windows and prompt sets of ``parts`` (in order), with each part's scene metadata."""
     windows: list[Windows] = []
-    scenes: list[SceneInfo] = []
     window_scene: list[np.ndarray] = []
-    for i, (part, w) in enumerate(zip(parts, part_windows(store, parts, options, columns=WINDOW_COLUMNS))):
-        meta = store.scene(part.dataset, part.scene, part.subset)
+    for i, w in enumerate(part_windows(store, parts, options, columns=WINDOW_COLUMNS)):
         windows.append(w)
         window_scene.append(np.full(w.num_windows, i, dtype=np.int64))
-        size = None if meta.image_width is None or meta.image_height is None else (int(meta.image_width), int(meta.image_height))
-        scenes.append(SceneInfo(part.dataset, part.scene, part.subset, meta.homography, size))
     all_windows = concat_windows(windows)
     prompts = phase_prompts(all_windows, train=train)
     return PhaseInput(
         windows=all_windows,
         prompts=prompts,
         window_scene=np.concatenate(window_scene) if window_scene else np.zeros(0, dtype=np.int64),
-        scenes=tuple(scenes),
+        scenes=phase_scenes(store, parts),
         train=train,
     )
+
+
+def phase_rows(store: TrackStore, parts: Sequence[SplitPart]) -> int:
+    """Track rows the phase's scene files hold (from the store's scene table: nothing is read)."""
+    return sum(int(store.scene(p.dataset, p.scene, p.subset).rows) for p in parts)
+
+
+def segmented(store: TrackStore, parts: Sequence[SplitPart], max_rows: int = SEGMENT_ROWS) -> bool:
+    """Whether a phase is read in segments (:func:`phase_inputs`) rather than whole
+    (:func:`load_phase`): the one rule, its scenes' rows above ``max_rows``
+    (:data:`trajprep.windows.SEGMENT_ROWS`). The built-in benchmarks are far below it."""
+    return phase_rows(store, parts) > max_rows
+
+
+def phase_inputs(
+    store: TrackStore,
+    parts: Sequence[SplitPart],
+    *,
+    train: bool,
+    options: WindowOptions = WindowOptions(),
+    max_rows: int = SEGMENT_ROWS,
+) -> Iterator[PhaseInput]:
+    """The phase as consecutive :class:`PhaseInput` segments of ~``max_rows`` track rows
+    (:func:`trajprep.windows.phase_segments`): each has the phase's whole ``scenes``, its windows'
+    scenes (``window_scene``) and its ``first_target`` in the phase; prompt sets and ``track_row``
+    are local to it. Concatenated they are :func:`load_phase`'s arrays bit for bit (one segment when
+    the phase fits)."""
+    scenes = phase_scenes(store, parts)
+    for seg in phase_segments(store, parts, options, train=train, columns=WINDOW_COLUMNS, max_rows=max_rows):
+        yield PhaseInput(
+            windows=seg.windows, prompts=seg.prompts, window_scene=seg.part, scenes=scenes, train=train, first_target=seg.first_target
+        )
 
 
 def store_captions(store: TrackStore, scenes: Sequence[SceneInfo]) -> list[str]:

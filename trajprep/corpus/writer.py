@@ -84,6 +84,9 @@ class Chunk:
     start: int
     stop: int
     records: int
+    # the first part of a chunk of the file's plan that the next chunk ends (a phase in segments:
+    # trajprep.corpus.segmented): a compressed file makes one frame of both, as of the whole chunk
+    joined: bool = False
 
 
 def plan_chunks(
@@ -357,16 +360,19 @@ class InlineRunner:
                     yield done
 
     def _run_framed(self, chunks: Sequence[Chunk], sink: FileSink, codec: str) -> Iterator[Chunk]:
-        """A compressed file: one frame per chunk, compressed on helper threads, appended in order."""
+        """A compressed file: one frame per chunk, compressed on helper threads, appended in order
+        (a ``joined`` chunk's bytes wait for the chunk that ends it: one frame of both)."""
         kernel = self._assembler.kernel
         free = list(range(INLINE_FRAME_BUFFERS))
-        parts: deque[tuple[Chunk, Future, int]] = deque()  # oldest first
+        parts: deque[tuple[list[Chunk], Future, int]] = deque()  # oldest first
+        carry: list[np.ndarray] = []
+        carried: list[Chunk] = []
 
-        def finish_oldest() -> Chunk:
-            chunk, future, index = parts.popleft()
+        def finish_oldest() -> list[Chunk]:
+            done, future, index = parts.popleft()
             future.result()
             free.append(index)
-            return chunk
+            return done
 
         def append(content: Sequence, frame: Future) -> None:
             sink.write_frame(content, frame.result())
@@ -374,18 +380,32 @@ class InlineRunner:
         with ThreadPoolExecutor(max_workers=INLINE_COMPRESSORS) as compressor, ThreadPoolExecutor(max_workers=1) as hasher:
             for chunk in chunks:
                 pieces = self._assembler.pieces(self._contexts[chunk.key], chunk.kind, chunk.start, chunk.stop)
+                if chunk.joined:
+                    carry.append(kernel.to_array(pieces))
+                    carried.append(chunk)
+                    continue
                 if not free:
-                    yield finish_oldest()
+                    yield from finish_oldest()
                 index = free.pop(0)
                 buffer = self._buffer(index)
                 row, size = kernel.write_into(pieces, buffer, 0)
                 content = buffer[:size]
                 if row < pieces.rows:  # the chunk is longer than the buffer: its frame must still be the whole chunk
                     content = np.concatenate([content, kernel.to_array(pieces, row)])
+                if carry:
+                    content = np.concatenate([*carry, content])
+                    carry = []
                 frame = compressor.submit(compress_frame, content, codec)
-                parts.append((chunk, hasher.submit(append, [content], frame), index))
+                parts.append(([*carried, chunk], hasher.submit(append, [content], frame), index))
+                carried = []
+            if carried:
+                raise ExportError(f"{sink.target}: the chunk plan ends inside a chunk (targets {carried[0].start}:{carried[-1].stop})")
             while parts:
-                yield finish_oldest()
+                yield from finish_oldest()
+
+    def forget(self) -> None:
+        """Drop the coordinates kept of the contexts' chunks (a segmented phase replaces its contexts)."""
+        self._assembler.forget()
 
     def close(self, abort: bool = False) -> None:
         self._buffers.clear()
