@@ -21,7 +21,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -44,6 +44,9 @@ from trajprep.splits import SplitPart, get_split
 from trajprep.store import TrackStore, dataset_file
 from trajprep.tasks import TASKS, TaskRegistry
 from trajprep.windows import SEGMENT_ROWS, WindowOptions
+
+if TYPE_CHECKING:
+    from trajprep.corpus.segmented import FileShape
 
 MANIFEST = "manifest.json"
 CARD = "README.md"
@@ -611,7 +614,7 @@ class Exporter:
         counts its targets (and keeps its first segment, for the size estimate: that segment's
         sampled bytes per target times the phase's targets), then every file is written chunk by
         chunk from the segments' contexts, in-process."""
-        from trajprep.corpus.segmented import SegmentedPhase
+        from trajprep.corpus.segmented import FileShape, SegmentedPhase
         from trajprep.corpus.writer import InlineRunner
 
         options, variants, todo, results = self.options, self.options.variants, plan.todo, plan.results
@@ -637,7 +640,11 @@ class Exporter:
         if options.space_check and not roomy:
             self._check_space({plan.names[v]: estimates[v] for v in todo})
         plans = {v: self._plan(v, samples[v], targets, shard_estimates[v]) for v in todo}
+        shapes = {v: FileShape(samples[v].task_names, samples[v].augmentations, targets) for v in todo}
+        del samples  # (the first segment's arrays: one segment at a time from here)
         progress.add_total(sum(c.records for v in todo for shard in plans[v] for c in shard))
+        if options.jobs > 1 and spec.train:
+            self.notes.append(f"{spec.fold} {spec.phase}: too large to hold, exported in segments in this process (--jobs applies to phases that fit)")
         compile_in_background()
         contexts: dict[str, FileContext] = {}
         runner = InlineRunner(contexts)
@@ -651,7 +658,7 @@ class Exporter:
                     return phase.chunks(chunks, contexts, make, runner.forget)
 
                 with processing(self.out / plan.names[v]):
-                    results[v] = self._write_file(spec, v, plan.names[v], plan.keys[v], samples[v], plans[v], runner, progress, targets, cut)
+                    results[v] = self._write_file(spec, v, plan.names[v], plan.keys[v], shapes[v], plans[v], runner, progress, cut)
             ok = True
         finally:
             runner.close(abort=not ok)
@@ -673,12 +680,12 @@ class Exporter:
         return [plan_chunks(variant.name, ctx, None, shard_segments(blocks, i, count)) for i in range(count)]
 
     def _write_file(
-        self, spec: PhaseSpec, variant: Variant, name: str, key: str, ctx: FileContext, shards: list[list[Chunk]], runner: Runner, progress: Progress,
-        targets: int | None = None, cut: Callable[[list[Chunk]], Iterable[Chunk]] | None = None,
+        self, spec: PhaseSpec, variant: Variant, name: str, key: str, ctx: "FileContext | FileShape", shards: list[list[Chunk]], runner: Runner,
+        progress: Progress, cut: Callable[[list[Chunk]], Iterable[Chunk]] | None = None,
     ) -> FileResult:
         """Write one variant's file, or its shards (``len(shards) > 1`` or an explicit shard count).
-        A segmented phase's (``ctx`` one segment's): its ``targets``, and ``cut`` turns a shard's
-        chunks into the segments' ones."""
+        A segmented phase's: ``ctx`` its shape (trajprep.corpus.segmented.FileShape), and ``cut``
+        turns a shard's chunks into the segments' ones."""
         t0 = time.perf_counter()
         counts = {kind: 0 for kind in ctx.task_names}
         sharded = self.options.shards is not None or self.options.shard_bytes is not None
@@ -716,7 +723,7 @@ class Exporter:
             "format": self.options.format,
             "profile": self.options.profile if variant.multimodal else None,
             "augmentations": ctx.augmentations.count,
-            "targets": ctx.num_targets if targets is None else targets,
+            "targets": ctx.num_targets,
             "records": counts,
             "total_records": total,
             "bytes": sum(st.bytes for _, _, st in written),

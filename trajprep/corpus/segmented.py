@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 from trajprep.corpus.assemble import FileContext, file_context
+from trajprep.corpus.augment import Augmentations
 from trajprep.corpus.chat import ChatForm
 from trajprep.corpus.inputs import PhaseInput, phase_inputs
 from trajprep.corpus.variants import Variant
@@ -30,6 +31,16 @@ from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
 from trajprep.tasks import TaskRegistry
 from trajprep.windows import WindowOptions
+
+
+@dataclass(frozen=True)
+class FileShape:
+    """What writing a file needs of its context beyond its chunks (manifest counts), without the
+    arrays: a segmented phase's sample context is dropped before its files are written."""
+
+    task_names: tuple[str, ...]
+    augmentations: Augmentations
+    num_targets: int
 
 
 @dataclass(frozen=True)
