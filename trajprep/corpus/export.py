@@ -22,7 +22,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TYPE_CHECKING, Protocol
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -611,27 +611,37 @@ class Exporter:
 
     def _export_segmented(self, spec: PhaseSpec, plan: PhasePlan, progress: Progress) -> list[FileResult]:
         """:meth:`_export_phase` for a phase too large to hold (trajprep.corpus.segmented): one pass
-        counts its targets (and keeps its first segment, for the size estimate: that segment's
-        sampled bytes per target times the phase's targets), then every file is written chunk by
-        chunk from the segments' contexts, in-process."""
+        counts its targets exactly (and samples its first segment for the size estimate: that
+        segment's sampled bytes per target times the phase's targets), then every file is written
+        chunk by chunk from the segments' contexts, in-process."""
         from trajprep.corpus.segmented import FileShape, SegmentedPhase
         from trajprep.corpus.writer import InlineRunner
 
         options, variants, todo, results = self.options, self.options.variants, plan.todo, plan.results
         phase = SegmentedPhase(self.store, spec.parts, spec.train, options.window, options.segment_rows, options.profile, options.tasks, options.chat)
-        layout = phase.layout()
-        targets, sample = layout.targets, layout.sample
-        del layout
+        # --shard-size counts shards from an estimate (parquet: its zstd bytes), as _plan does
+        shard_codec = "zstd" if options.format == "parquet" else options.compress
+
+        def sample(seg) -> dict:
+            """Per file, from the first segment's context (one at a time): its shape, and its
+            estimated bytes per target written and as --shard-size counts them."""
+            out = {}
+            for v in todo:
+                ctx = phase.context(seg, v, plan.caption_texts, options.tasks.for_variant(v.multimodal))
+                written = estimate_bytes(ctx, options.compress) / ctx.num_targets
+                shard = written if shard_codec == options.compress else estimate_bytes(ctx, shard_codec) / ctx.num_targets
+                out[v] = (FileShape.of(ctx, 0), written, shard)
+                del ctx
+            return out
+
+        layout = phase.layout(sample)
+        targets = layout.targets
         if targets == 0:
             raise self._no_windows(spec)
-        # one context of the first segment per file: the records per target, the estimate, the plan's task types
-        samples = {v: phase.context(sample, v, plan.caption_texts, self.options.tasks.for_variant(v.multimodal)) for v in todo}
-        estimates = {v: estimate_bytes(samples[v], options.compress) * targets // samples[v].num_targets for v in todo}
-        # --shard-size counts shards from this estimate (parquet: its zstd bytes), as _plan does
-        shard_codec = "zstd" if options.format == "parquet" else options.compress
-        shard_estimates = {v: estimates[v] if shard_codec == options.compress else estimate_bytes(samples[v], shard_codec) * targets // samples[v].num_targets for v in todo}
-        del sample
-        records = {v: sum(samples[v].records_per_target(k) for k in samples[v].task_names) * targets for v in todo}
+        shapes = {v: replace(shape, num_targets=targets) for v, (shape, _, _) in layout.sampled.items()}
+        estimates = {v: int(written * targets) for v, (_, written, _) in layout.sampled.items()}
+        shard_estimates = {v: int(shard * targets) for v, (_, _, shard) in layout.sampled.items()}
+        records = {v: sum(shapes[v].per_target) * targets for v in todo}
         if options.dry_run:
             for v in todo:
                 results[v] = FileResult(plan.names[v], False, records[v], estimates[v], estimates[v] / PLAIN_BYTES_PER_SECOND, planned=True)
@@ -639,9 +649,7 @@ class Exporter:
         roomy = sum(records.values()) * RECORD_BYTES_BOUND < free_bytes(self.out)
         if options.space_check and not roomy:
             self._check_space({plan.names[v]: estimates[v] for v in todo})
-        plans = {v: self._plan(v, samples[v], targets, shard_estimates[v]) for v in todo}
-        shapes = {v: FileShape(samples[v].task_names, samples[v].augmentations, targets) for v in todo}
-        del samples  # (the first segment's arrays: one segment at a time from here)
+        plans = {v: self._plan(v, shapes[v], targets, shard_estimates[v]) for v in todo}
         progress.add_total(sum(c.records for v in todo for shard in plans[v] for c in shard))
         if options.jobs > 1 and spec.train:
             self.notes.append(f"{spec.fold} {spec.phase}: too large to hold, exported in segments in this process (--jobs applies to phases that fit)")
@@ -664,7 +672,7 @@ class Exporter:
             runner.close(abort=not ok)
         return [results[v] for v in variants]
 
-    def _plan(self, variant: Variant, ctx: FileContext, targets: int | None = None, estimate: int | None = None) -> list[list[Chunk]]:
+    def _plan(self, variant: Variant, ctx: "FileContext | FileShape", targets: int | None = None, estimate: int | None = None) -> list[list[Chunk]]:
         """The chunks of each output file of a variant: one list, or one per shard (the same for
         every runner and engine: a compressed file's frames are its chunks). ``targets``, ``estimate``:
         the phase's targets and the file's size (``--shard-size``) where ``ctx`` is one segment's."""

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from trajprep.corpus.assemble import FileContext, file_context
 from trajprep.corpus.augment import Augmentations
@@ -41,15 +42,23 @@ class FileShape:
     task_names: tuple[str, ...]
     augmentations: Augmentations
     num_targets: int
+    per_target: tuple[int, ...]  # records per target of each type
+
+    @classmethod
+    def of(cls, ctx: FileContext, targets: int) -> "FileShape":
+        return cls(ctx.task_names, ctx.augmentations, targets, tuple(ctx.records_per_target(k) for k in ctx.task_names))
+
+    def records_per_target(self, kind: str) -> int:
+        return self.per_target[self.task_names.index(kind)]
 
 
 @dataclass(frozen=True)
 class Layout:
-    """What one pass over a segmented phase found: each segment's (first target, targets), and the
-    first non-empty segment's input (for the size estimate, scaled by the targets)."""
+    """What one pass over a segmented phase found: each segment's (first target, targets), and what
+    the pass's ``sample`` made of the first non-empty segment (e.g. its bytes per target)."""
 
     segments: tuple[tuple[int, int], ...]
-    sample: PhaseInput | None
+    sampled: Any
 
     @property
     def targets(self) -> int:
@@ -73,14 +82,16 @@ class SegmentedPhase:
         """The segments, in phase order (made again at every call)."""
         return phase_inputs(self.store, self.parts, train=self.train, options=self.window, max_rows=self.max_rows)
 
-    def layout(self) -> Layout:
-        """The targets of every segment (one pass over the phase's windows and prompt sets)."""
-        segments, sample = [], None
+    def layout(self, sample: Callable[[PhaseInput], Any]) -> Layout:
+        """The targets of every segment (one pass over the phase's windows and prompt sets), and
+        ``sample`` of the first non-empty one (made then: one segment is held at a time)."""
+        segments, sampled, found = [], None, False
         for seg in self.inputs():
             segments.append((seg.first_target, seg.num_targets))
-            if sample is None and seg.num_targets:
-                sample = seg
-        return Layout(tuple(segments), sample)
+            if not found and seg.num_targets:
+                sampled, found = sample(seg), True
+            del seg
+        return Layout(tuple(segments), sampled)
 
     def context(self, seg: PhaseInput, variant: Variant, captions: Sequence[str] | None, kinds: Sequence[str]) -> FileContext:
         """The context of ``seg`` for chunks of ``kinds``, with the labels (this segment's) of those
