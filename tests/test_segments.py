@@ -71,3 +71,31 @@ def test_stride_and_chunks(eth_ucy_store) -> None:
     _same_windows(windows, whole)
     starts = chunk_starts(np.full(100, 50), options, 10)
     assert starts[0] == 0 and starts[-1] == 100 - 20 + 1 and (np.diff(starts)[:-1] == 3).all() and 0 < starts[-1] - starts[-2] <= 3
+
+
+def test_label_files_in_segments_hold_the_whole_phase(eth_ucy_store, tmp_path) -> None:
+    """`run_label` writes a phase segment by segment: with a budget that cuts univ's scene files into
+    many chunks, the file holds the same rows (window index counted over the phase) as the one the
+    whole phase gives, with the same distribution; the whole-phase file is byte for byte what one
+    `write_parquet` of the table wrote before segments existed (label_table of label_phase)."""
+    import shutil
+
+    import polars as pl
+
+    from trajprep.integrity import write_parquet
+    from trajprep.labelling import label_phase, label_table, run_label
+
+    root = tmp_path / "store"
+    shutil.copytree(eth_ucy_store, root)
+    store = TrackStore.open(root)
+    (whole,) = run_label(store, "leave-one-out", ["univ"], ["train"], "lmtraj")
+    expected = whole.path.read_bytes()
+    write_parquet(label_table(*label_phase(store, "leave-one-out", "univ", "train", "lmtraj")), tmp_path / "one.parquet")
+    assert (tmp_path / "one.parquet").read_bytes() == expected
+    (cut,) = run_label(TrackStore.open(root), "leave-one-out", ["univ"], ["train"], "lmtraj", max_rows=2_000)
+    assert cut.targets == whole.targets and cut.distribution == whole.distribution
+    got = pl.read_parquet(cut.path)
+    assert pl.read_parquet(tmp_path / "one.parquet").equals(got)
+    import pyarrow.parquet as pq
+
+    assert pq.ParquetFile(cut.path).num_row_groups > 5  # written in pieces

@@ -93,8 +93,34 @@ def write_parquet(frame: pl.DataFrame, path: Path, *, dictionary: bool | Sequenc
     own writer has no page checksums). ``dictionary``: the columns to dictionary-encode (all: True)."""
     import pyarrow.parquet as pq
 
-    pq.write_table(frame.to_arrow(), path, compression="zstd", write_statistics=True, write_page_checksum=True,
-                   use_dictionary=dictionary if isinstance(dictionary, bool) else list(dictionary))
+    pq.write_table(frame.to_arrow(), path, **_parquet_properties(dictionary))
+
+
+def _parquet_properties(dictionary: bool | Sequence[str]) -> dict[str, object]:
+    return {"compression": "zstd", "write_statistics": True, "write_page_checksum": True,
+            "use_dictionary": dictionary if isinstance(dictionary, bool) else list(dictionary)}
+
+
+@contextlib.contextmanager
+def parquet_appender(path: Path, *, dictionary: bool | Sequence[str] = True) -> Iterator[Callable[[pl.DataFrame], None]]:
+    """A function appending tables of one schema to the parquet file ``path``, one or more row
+    groups each, written as :func:`write_parquet` writes (one table appended gives its bytes): a
+    table too big for memory goes out piece by piece. The file is complete when the block ends."""
+    import pyarrow.parquet as pq
+
+    writer: list[pq.ParquetWriter] = []
+
+    def append(frame: pl.DataFrame) -> None:
+        table = frame.to_arrow()
+        if not writer:
+            writer.append(pq.ParquetWriter(path, table.schema, **_parquet_properties(dictionary)))
+        writer[0].write_table(table)
+
+    try:
+        yield append
+    finally:
+        if writer:
+            writer[0].close()
 
 
 def read_parquet(

@@ -6,7 +6,7 @@ import click
 
 from labels import PROFILES
 from trajprep.eval.groups import eth_group_scores, format_group_scores, require_eth
-from trajprep.labelling import format_distribution, label_distribution, run_label
+from trajprep.labelling import format_distribution, run_label
 from trajprep.commands.common import store_option
 from trajprep.errors import SplitError
 from trajprep.splits import get_split
@@ -37,9 +37,9 @@ def label(store: str, split: str, folds: tuple[str, ...], phases: tuple[str, ...
     chosen_phases = _choose(phases, spec.phases, "phase", split)
     if score:
         require_eth(track_store)  # fail before the (longer) labelling, not after it
-    for fold, phase, path, labels in run_label(track_store, split, chosen_folds, chosen_phases, profile):
-        click.echo(f"{fold} {phase}: {labels.num_targets} targets ({profile}) -> {path}")
-        for line in format_distribution(label_distribution(labels)):
+    for done in run_label(track_store, split, chosen_folds, chosen_phases, profile):
+        click.echo(f"{done.fold} {done.phase}: {done.targets} targets ({profile}) -> {done.path}")
+        for line in format_distribution(done.distribution):
             click.echo(line)
     if score:
         click.echo("group labels vs ETH human group annotations (official release, groups.txt):")
