@@ -438,3 +438,25 @@ def test_run_keeps_other_folds_in_the_dump_and_prunes_only_on_request(prompts: P
     assert "removed 3 pedestrians of fold eth from " + str(out / "dump.jsonl") in proc.stdout and "note: kept" not in proc.stderr
     assert (out / "dump.jsonl").read_bytes() == dump[len(eth):]
     assert json.loads((out / "run.json").read_text())["folds"] == {"hotel": 1197} and (out / "notes.txt").read_text() == "mine"
+
+
+def test_prompts_files_changed_by_hand_are_neither_replaced_nor_pruned(eth_ucy_store: Path, tmp_path: Path, cli) -> None:
+    """The manifest records the sha256 of every prompts file trajprep wrote: a listed file the user
+    has since changed is not overwritten by writing its fold again, nor removed by --prune (exit 2,
+    the file named, nothing else touched); unchanged, both go ahead."""
+    out = tmp_path / "prompts"
+    base = ("zero-shot", "prompts", "--store", eth_ucy_store, "--out", out)
+    cli(*base, "--folds", "eth")
+    cli(*base, "--folds", "hotel")
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert set(manifest["folds"]["eth"]["sha256"]) == {"eth-requests.jsonl", "eth-targets.jsonl"}
+    (out / "eth-targets.jsonl").write_text("edited by hand\n")
+    hotel = (out / "hotel-targets.jsonl").read_bytes()
+    for args in (("--folds", "eth"), ("--folds", "hotel", "--prune")):
+        proc = cli(*base, *args, check=False)
+        assert proc.returncode == 2 and "eth-targets.jsonl: changed since trajprep wrote it" in proc.stderr, proc.stderr
+        assert (out / "eth-targets.jsonl").read_text() == "edited by hand\n" and (out / "hotel-targets.jsonl").read_bytes() == hotel
+        assert json.loads((out / "manifest.json").read_text()) == manifest
+    (out / "eth-targets.jsonl").unlink()  # moved away: the fold is written again
+    cli(*base, "--folds", "eth")
+    assert (out / "eth-targets.jsonl").read_bytes() != b"" and len(json.loads((out / "manifest.json").read_text())["folds"]) == 2

@@ -33,7 +33,7 @@ import numpy as np
 from trajprep import __version__
 from trajprep.errors import InputFormatError, SplitError, StoreError
 from trajprep.outputs import Others, fsync_dir
-from trajprep.paths import atomic_path, write_text_atomic
+from trajprep.paths import atomic_path, sha256_file, write_text_atomic
 from trajprep.splits import get_split, split_tracks
 from trajprep.store import TrackStore
 from trajprep.windows import WindowOptions, concat_windows, windows_from_tracks
@@ -177,6 +177,14 @@ def _earlier_manifest(out: Path) -> dict | None:
     return old
 
 
+def _unchanged(out: Path, name: str, recorded: dict[str, str]) -> None:
+    """Refuse to replace or remove ``out/name`` when it is not the file trajprep wrote there (its
+    sha256 differs from the manifest's; manifests written before the digests name no digest)."""
+    digest = recorded.get(name)
+    if digest is not None and (out / name).is_file() and sha256_file(out / name) != digest:
+        raise ZeroShotError(f"{out / name}: changed since trajprep wrote it (sha256 differs from {out / MANIFEST}); move it away, trajprep will not replace or remove it")
+
+
 def _fold_files(info: object) -> list[str]:
     """The files a manifest's fold entry names (its request shards and targets): what trajprep
     wrote for that fold. Plain names only: a manifest edited to point elsewhere names nothing."""
@@ -209,10 +217,18 @@ def write_prompts(
     # directory behind
     per_fold = {fold: fold_targets(store, split, fold) for fold in folds}
     ours = {n for info in (earlier or {}).get("folds", {}).values() for n in _fold_files(info)} | {MANIFEST}
+    recorded = {n: d for info in (earlier or {}).get("folds", {}).values() if isinstance(info, dict) for n, d in (info.get("sha256") or {}).items()}
     for fold, (targets, _) in per_fold.items():
         for name in [*request_file_names(fold, len(targets), per_file), f"{fold}-targets.jsonl"]:
             if name not in ours and ((out / name).exists() or (out / name).is_symlink()):
                 raise ZeroShotError(f"{out / name}: exists and was not written by trajprep (not in {out / MANIFEST}); move it away, trajprep will not overwrite it")
+            _unchanged(out, name, recorded)
+    planned = {n for fold, (targets, _) in per_fold.items() for n in [*request_file_names(fold, len(targets), per_file), f"{fold}-targets.jsonl"]}
+    for fold, info in ((earlier or {}).get("folds") or {}).items():
+        if fold in per_fold or prune:  # files this run removes: checked before anything is written
+            for name in _fold_files(info):
+                if name not in planned:
+                    _unchanged(out, name, recorded)
     out.mkdir(parents=True, exist_ok=True)
     manifest: dict[str, object] = {
         "format": PROMPTS_FORMAT, "version": PROMPTS_VERSION, "trajprep": __version__, "split": split,
@@ -233,6 +249,8 @@ def write_prompts(
         written[fold] = {
             "units": units, "windows": len({t.scene for t in targets}), "pedestrians": len(targets),
             "requests": names, "targets": targets_name, "model": model, "store": str(store.root),
+            # what trajprep wrote: a file changed since (by hand) is neither replaced nor pruned
+            "sha256": {name: sha256_file(out / name) for name in [*names, targets_name]},
         }
     mine = {name for info in written.values() for name in _fold_files(info)}
     old_folds = dict(earlier["folds"]) if earlier is not None else {}
