@@ -185,16 +185,19 @@ def build_windows(
         return empty_windows(options)
     rows = first_row[:, None] + np.arange(seq_len)[None, :]
     # The paper rounds the float64 values to 4 decimals before its float32 cast, and fits the
-    # non-linearity polynomial on the rounded float64 values.
-    rounded = np.around(xy_s, decimals=4)[rows]  # elementwise: rounding each track row once is the same
-    future = rounded[:, -options.pred_len :, :]
-    residual = polyfit_residuals(future[:, :, 0]) + polyfit_residuals(future[:, :, 1])
+    # non-linearity polynomial on the rounded float64 values. Elementwise, so each track row is
+    # rounded (and cast) once and gathered per window in float32: the float64 windows are never
+    # made whole (a third of a segment's peak memory), only their future x and y for the fit.
+    rounded = np.around(xy_s, decimals=4)
+    future = rows[:, -options.pred_len :]
+    residual = polyfit_residuals(rounded[future, 0]) + polyfit_residuals(rounded[future, 1])
+    traj = rounded.astype(np.float32)[rows]
     return Windows(
         scene=np.full(window_ids.size, scene, dtype=object),
         frame=unique_frames[window_ids],
         offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
         agent_id=ped_agent,
-        traj=rounded.astype(np.float32),
+        traj=traj,
         non_linear=residual >= options.non_linear_threshold,
         obs_len=options.obs_len,
         track_row=first_row.astype(np.int64),
