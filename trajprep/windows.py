@@ -275,7 +275,7 @@ class WindowSegment:
     """
 
     windows: Windows
-    prompts: PromptSets
+    prompts: "PromptSets | None"
     part: np.ndarray
     first_window: int
     first_target: int
@@ -313,7 +313,7 @@ def chunk_starts(rows_per_frame: np.ndarray, options: WindowOptions, max_rows: i
 
 def phase_segments(
     store, parts, options: WindowOptions = WindowOptions(), *, train: bool, pixels: bool = False,
-    columns=None, max_rows: int = SEGMENT_ROWS,
+    columns=None, max_rows: int = SEGMENT_ROWS, with_prompts: bool = True,
 ) -> Iterator[WindowSegment]:
     """The windows and prompt sets of a phase's ``parts`` in segments of at most ~``max_rows`` track
     rows, in phase order: whole scene files together while they fit, a larger one in chunks of frames
@@ -321,7 +321,7 @@ def phase_segments(
     in it). Concatenated, the segments are the whole phase's windows and prompt sets bit for bit
     (the train shuffle draws from one generator across segments); labels, which read only their own
     window, are the phase's too. One segment when the phase fits: then the same arrays as
-    :func:`phase_windows` + :func:`phase_prompts`.
+    :func:`phase_windows` + :func:`phase_prompts`. ``with_prompts=False``: windows only (``prompts`` None).
     """
     from trajprep.splits import split_tracks
 
@@ -335,7 +335,8 @@ def phase_segments(
         nonlocal first_window, first_target
         windows = concat_windows([w for _, w in pieces])
         part = np.concatenate([np.full(w.num_windows, i, dtype=np.int64) for i, w in pieces]) if pieces else np.zeros(0, dtype=np.int64)
-        out = WindowSegment(windows, phase_prompts(windows, train=train, rng=rng), part, first_window, first_target)
+        prompts = phase_prompts(windows, train=train, rng=rng) if with_prompts else None
+        out = WindowSegment(windows, prompts, part, first_window, first_target)
         first_window += windows.num_windows
         first_target += windows.num_peds
         return out

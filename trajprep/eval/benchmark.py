@@ -17,16 +17,17 @@ ADE/FDE in m; targets: a 3
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from trajprep.errors import SplitError, StoreError
 from trajprep.eval.baselines import BASELINE_TITLES, BASELINES
-from trajprep.eval.metrics import Metrics, ade_fde
+from trajprep.eval.metrics import Metrics, pooled_metrics, target_errors
 from trajprep.splits import get_split
 from trajprep.store import TrackStore
-from trajprep.windows import WindowOptions, Windows, concat_windows, part_windows
+from trajprep.windows import SEGMENT_ROWS, WindowOptions, Windows, WindowSegment, concat_windows, phase_segments
 
 PAPER_METHODS: tuple[str, ...] = ("stop", "linear", "kalman")
 UNIT_NAMES = {"m": "m", "px": "px"}
@@ -40,6 +41,15 @@ def benchmark_windows(
     Metres where the scenes' benchmark coordinates are metres (ETH/UCY, GCS), image pixels where they
     are pixels (SDD TrajNet: ADE/FDE are reported in pixels there).
     """
+    segments, unit = benchmark_segments(store, split, fold, phase, options)
+    return concat_windows([s.windows for s in segments]), unit  # (benchmark_segments refuses none)
+
+
+def benchmark_segments(
+    store: TrackStore, split: str, fold: str, phase: str, options: WindowOptions = WindowOptions(), *, max_rows: int = SEGMENT_ROWS
+) -> tuple[Iterator[WindowSegment], str]:
+    """:func:`benchmark_windows` a bounded segment at a time (:func:`trajprep.windows.phase_segments`),
+    and the units; a phase without a complete window is a SplitError once its segments are read."""
     spec = get_split(split, store=store)
     parts = spec.parts(store, fold, phase)
     if not parts:
@@ -51,10 +61,20 @@ def benchmark_windows(
     if unit not in UNIT_NAMES:
         raise StoreError(f"split {split!r} fold {fold!r}: unknown units {unit!r} (expected m or px)")
     pixels = unit == "px"
-    windows = concat_windows(part_windows(store, parts, options, pixels=pixels))
-    if windows.num_peds == 0:
-        raise SplitError(f"split {split!r} fold {fold!r} phase {phase!r}: no complete 20-step window")
-    return windows, unit
+    segments = phase_segments(store, parts, options, train=False, pixels=pixels, max_rows=max_rows, with_prompts=False,
+                              columns=("frame", "agent_id", "px", "py") if pixels else ("frame", "agent_id", "x", "y"))
+    return _with_windows(segments, f"split {split!r} fold {fold!r} phase {phase!r}: no complete 20-step window"), unit
+
+
+def _with_windows(segments: Iterator[WindowSegment], problem: str) -> Iterator[WindowSegment]:
+    """The segments that hold targets; none at all is ``problem`` (a SplitError, after the last one)."""
+    any_targets = False
+    for segment in segments:
+        if segment.windows.num_peds:
+            any_targets = True
+            yield segment
+    if not any_targets:
+        raise SplitError(problem)
 
 
 @dataclass(frozen=True)
@@ -129,8 +149,10 @@ def baseline_table(
     methods: tuple[str, ...] = PAPER_METHODS,
     phase: str = "test",
     options: WindowOptions = WindowOptions(),
+    max_rows: int = SEGMENT_ROWS,
 ) -> BaselineTable:
-    """Score ``methods`` on the ``phase`` windows of every fold of ``split`` (default: all folds)."""
+    """Score ``methods`` on the ``phase`` windows of every fold of ``split`` (default: all folds), a
+    segment of at most ~``max_rows`` track rows at a time."""
     spec = get_split(split, store=store)
     folds = tuple(folds or spec.folds)
     unknown = [m for m in methods if m not in BASELINES]
@@ -142,10 +164,17 @@ def baseline_table(
     metrics: dict[tuple[str, str], Metrics] = {}
     units: set[str] = set()
     for fold in folds:
-        windows, unit = benchmark_windows(store, split, fold, phase, options)
+        segments, unit = benchmark_segments(store, split, fold, phase, options, max_rows=max_rows)
         units.add(unit)
-        obs = windows.obs.astype(np.float64)
-        gt = windows.pred.astype(np.float64)
+        # per target ADE and FDE, segment by segment; pooled once at the end, so a phase in segments
+        # scores exactly what it scores whole (the mean of the same per-target values)
+        errors: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {method: [] for method in methods}
+        for segment in segments:
+            windows = segment.windows
+            obs = windows.obs.astype(np.float64)
+            gt = windows.pred.astype(np.float64)
+            for method in methods:
+                errors[method].append(target_errors(BASELINES[method](obs, windows.pred_len), gt))
         for method in methods:
-            metrics[(method, fold)] = ade_fde(BASELINES[method](obs, windows.pred_len), gt)
+            metrics[(method, fold)] = pooled_metrics(*(np.concatenate(e) for e in zip(*errors[method])))
     return BaselineTable(split, "/".join(sorted(units)), folds, tuple(methods), metrics, options.min_peds)

@@ -49,8 +49,21 @@ def ade_fde(pred: np.ndarray, gt: np.ndarray) -> Metrics:
         raise MetricError(f"pred {np.shape(pred)} and gt {np.shape(gt)} must both be (P, T, 2)")
     if np.shape(gt)[0] == 0:
         raise MetricError("no target pedestrians to score")
+    return pooled_metrics(*target_errors(pred, gt))
+
+
+def target_errors(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ADE, FDE) of each target, ``(P,)`` each: what :func:`ade_fde` pools (and what a phase scored in
+    segments keeps, so that pooling them all at once gives the whole phase's figures exactly)."""
     err = displacement(pred, gt)
-    return Metrics(float(err.mean(axis=1).mean()), float(err[:, -1].mean()), int(err.shape[0]))
+    return err.mean(axis=1), err[:, -1]
+
+
+def pooled_metrics(ade: np.ndarray, fde: np.ndarray) -> Metrics:
+    """The mean of per-target ADE and FDE (:func:`target_errors`)."""
+    if np.shape(ade)[0] == 0:
+        raise MetricError("no target pedestrians to score")
+    return Metrics(float(np.mean(ade)), float(np.mean(fde)), int(np.shape(ade)[0]))
 
 
 def best_of_k(samples: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None) -> Metrics:
