@@ -159,14 +159,15 @@ def phase_inputs(
     train: bool,
     options: WindowOptions = WindowOptions(),
     max_rows: int = SEGMENT_ROWS,
+    with_prompts: bool = True,
 ) -> Iterator[PhaseInput]:
     """The phase as consecutive :class:`PhaseInput` segments of ~``max_rows`` track rows
     (:func:`trajprep.windows.phase_segments`): each has the phase's whole ``scenes``, its windows'
     scenes (``window_scene``) and its ``first_target`` in the phase; prompt sets and ``track_row``
     are local to it. Concatenated they are :func:`load_phase`'s arrays bit for bit (one segment when
-    the phase fits)."""
+    the phase fits). ``with_prompts=False``: windows only (``prompts`` None), for counting."""
     scenes = phase_scenes(store, parts)
-    for seg in phase_segments(store, parts, options, train=train, columns=WINDOW_COLUMNS, max_rows=max_rows):
+    for seg in phase_segments(store, parts, options, train=train, columns=WINDOW_COLUMNS, max_rows=max_rows, with_prompts=with_prompts):
         yield PhaseInput(
             windows=seg.windows, prompts=seg.prompts, window_scene=seg.part, scenes=scenes, train=train, first_target=seg.first_target
         )

@@ -11,7 +11,7 @@ file still has one frame per planned chunk, and every file has the bytes of a wh
 
 Cost: the segments are made again for every task type of a file (file order is type by type), so a
 multimodal file (six types) makes the phase's windows and prompt sets six times, plus once to count
-its targets (:meth:`SegmentedPhase.layout`); labels are computed per segment for the coded types
+its targets (:meth:`SegmentedPhase.layout`: windows without prompt sets); labels are computed per segment for the coded types
 only, each type its own labeler. Worker processes (``--jobs``) are not used: they are forked with
 the contexts, which here change per segment (the files are built in-process, same bytes).
 """
@@ -19,7 +19,7 @@ the contexts, which here change per segment (the files are built in-process, sam
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from trajprep.corpus.assemble import FileContext, file_context
@@ -31,7 +31,7 @@ from trajprep.corpus.writer import Chunk, ExportError
 from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
 from trajprep.tasks import TaskRegistry
-from trajprep.windows import WindowOptions
+from trajprep.windows import WindowOptions, phase_prompts
 
 
 @dataclass(frozen=True)
@@ -83,13 +83,14 @@ class SegmentedPhase:
         return phase_inputs(self.store, self.parts, train=self.train, options=self.window, max_rows=self.max_rows)
 
     def layout(self, sample: Callable[[PhaseInput], Any]) -> Layout:
-        """The targets of every segment (one pass over the phase's windows and prompt sets), and
-        ``sample`` of the first non-empty one (made then: one segment is held at a time)."""
+        """The targets of every segment (one pass over the phase's windows, without prompt sets),
+        and ``sample`` of the first non-empty one (made then: one segment is held at a time)."""
         segments, sampled, found = [], None, False
-        for seg in self.inputs():
+        for seg in phase_inputs(self.store, self.parts, train=self.train, options=self.window, max_rows=self.max_rows, with_prompts=False):
             segments.append((seg.first_target, seg.num_targets))
             if not found and seg.num_targets:
-                sampled, found = sample(seg), True
+                # the first targets' prompt sets: a fresh train shuffle is where the phase's starts
+                sampled, found = sample(replace(seg, prompts=phase_prompts(seg.windows, train=self.train))), True
             del seg
         return Layout(tuple(segments), sampled)
 
