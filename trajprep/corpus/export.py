@@ -128,6 +128,8 @@ class ExportOptions:
             raise ExportError("choose --shards or --shard-size, not both")
         if (self.shards is not None and self.shards < 1) or (self.shard_bytes is not None and self.shard_bytes < 1):
             raise ExportError("shards and shard size must be positive")
+        if self.segment_rows < 1:
+            raise ExportError(f"segment_rows must be positive (got {self.segment_rows})")
         if self.format in CHAT_FORMATS:
             self.chat  # noqa: B018  (checks the framing and the system prompt)
         elif self.chat_framing != DEFAULT_FRAMING or self.system_prompt is not None:
