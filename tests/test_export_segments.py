@@ -124,3 +124,24 @@ def test_dry_run_of_a_segmented_phase(store: TrackStore, hotel_val: PhaseSpec, t
     assert not (tmp_path / "plan").exists()
     assert [r.records for r in planned] == [r.records for r in written] and planned[0].planned
     assert 1 / 1.5 < planned[0].bytes / written[0].bytes < 1.5
+
+
+def test_position_table_in_blocks(store: TrackStore, hotel_val: PhaseSpec, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The position table written and checked in blocks of 7 pedestrian-windows is the one made in
+    a single block (hotel's val phase, 5,136 windows of 7 scene files), and a wrong row still sends
+    every window to rows of its own."""
+    import numpy as np
+
+    from trajprep.corpus import assemble
+
+    phase = load_phase(store, hotel_val.parts, train=False)
+    traj, centre, rows = phase.windows.traj, np.zeros((phase.num_targets, 2)), phase.windows.track_row
+    whole = assemble.position_table(traj, centre, rows)
+    monkeypatch.setattr(assemble, "POSITION_BLOCK", 7)
+    blocked = assemble.position_table(traj, centre, rows)
+    assert whole[0].tobytes() == blocked[0].tobytes() and np.array_equal(whole[1], blocked[1])
+    assert whole[0].shape[0] < traj.shape[0] * traj.shape[1]  # rows really shared
+    wrong = rows.copy()
+    wrong[-1] -= 1  # the last window's rows shifted onto its neighbour's: the check fails in its block
+    positions, first = assemble.position_table(traj, centre, wrong)
+    assert np.array_equal(first, np.arange(phase.num_targets) * traj.shape[1])

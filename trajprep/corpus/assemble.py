@@ -162,6 +162,10 @@ def file_context(
     )
 
 
+# Pedestrian-windows per block of the position table's writes and checks (~10 MB of row indices)
+POSITION_BLOCK = 1 << 16
+
+
 def position_table(traj: np.ndarray, centre: np.ndarray, track_row: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """(positions (R, 2), first_row (P,)) with ``traj[p, t] == positions[first_row[p] + t]``.
 
@@ -177,14 +181,18 @@ def position_table(traj: np.ndarray, centre: np.ndarray, track_row: np.ndarray |
     if track_row is None or point is None or track_row.shape != (P,) or P == 0 or int(track_row.min()) < 0:
         return fallback
     first = track_row.astype(np.int64)
-    rows = (first[:, None] + np.arange(T)).ravel()
-    R = int(rows.max()) + 1
+    R = int(first.max()) + T
     if R > P * T:  # sparser than one row per step: no gain
         return fallback
-    points = np.ascontiguousarray(traj).view(point).reshape(P * T)  # one item per (x, y) pair
+    points = np.ascontiguousarray(traj).view(point).reshape(P, T)  # one item per (x, y) pair
     table = np.zeros(R, dtype=point)
-    table[rows] = points
-    if not np.array_equal(table[rows], points):
+    steps = np.arange(T)
+    # in blocks of pedestrians: the (P, T) row index and gathered copy are never whole (they were a
+    # segment's peak memory in export); the table is the same, and every row is checked after all are written
+    blocks = [(s, min(P, s + POSITION_BLOCK)) for s in range(0, P, POSITION_BLOCK)]
+    for s, e in blocks:
+        table[first[s:e, None] + steps] = points[s:e]
+    if not all(np.array_equal(table[first[s:e, None] + steps], points[s:e]) for s, e in blocks):
         return fallback
     order = np.argsort(first, kind="stable")
     overlap = first[order][1:] < first[order][:-1] + T
