@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from trajprep import __version__
-from trajprep.errors import DataCheckWarning, TrajprepError, processing
+from trajprep.errors import DataCheckWarning, TrajprepError
 from trajprep.readers import READERS, IngestOptions, Reader, get_reader
 from trajprep.store import MANIFEST, SCENES, StoreFormatError, damage, dataset_file, input_record, open_store_output, read_manifest, write_store
 
@@ -104,10 +104,9 @@ def ingest(
             todo, unchanged = [*todo, *unchanged], []
         if not todo:
             return IngestResult(out, (), tuple(unchanged), previous)
-        produced = {}
-        for name in todo:
-            with processing(data_root / name):
-                produced[name] = chosen[name].read(data_root)
+        # the readers themselves: write_store reads one dataset at a time, scene by scene where the
+        # reader yields its scenes in store order, so no dataset is held whole (docs/out-of-core.md)
+        produced = {name: chosen[name] for name in todo}
         manifest = write_store(
             od, produced, data_root=data_root, options=used, input_hashes=hashes, fresh=overwrite
         )

@@ -93,8 +93,14 @@ def write_parquet(frame: pl.DataFrame, path: Path, *, dictionary: bool | Sequenc
     own writer has no page checksums). ``dictionary``: the columns to dictionary-encode (all: True)."""
     import pyarrow.parquet as pq
 
-    pq.write_table(frame.to_arrow(), path, compression="zstd", write_statistics=True, write_page_checksum=True,
-                   use_dictionary=dictionary if isinstance(dictionary, bool) else list(dictionary))
+    pq.write_table(frame.to_arrow(), path, **parquet_properties(dictionary))
+
+
+def parquet_properties(dictionary: bool | Sequence[str] = True) -> dict[str, object]:
+    """The writer properties of :func:`write_parquet` (``pq.write_table`` and ``pq.ParquetWriter``
+    take the same ones: a file appended row group by row group is the file ``write_parquet`` makes)."""
+    return {"compression": "zstd", "write_statistics": True, "write_page_checksum": True,
+            "use_dictionary": dictionary if isinstance(dictionary, bool) else list(dictionary)}
 
 
 def read_parquet(

@@ -24,11 +24,11 @@ import numpy as np
 import polars as pl
 
 from trajprep import __version__
-from trajprep.errors import StoreError, UnreadableInputError
-from trajprep.integrity import DamagedFileError, check_file, decoding, file_record, load_sealed, read_parquet, sealed_json, write_parquet
+from trajprep.errors import StoreError, UnreadableInputError, processing
+from trajprep.integrity import DamagedFileError, check_file, decoding, file_record, load_sealed, parquet_properties, read_parquet, sealed_json, write_parquet
 from trajprep.outputs import OutputDir
 from trajprep.paths import sha256_file
-from trajprep.readers.base import SourceTables
+from trajprep.readers.base import Reader, SourceTables, TrackParts, check_track_convention, scenes_frame
 from trajprep.schema import SCENE_SCHEMA, TRACK_SCHEMA, conform
 
 MANIFEST = "manifest.json"
@@ -94,9 +94,126 @@ def sort_tracks(tracks: pl.DataFrame) -> pl.DataFrame:
     return tracks[np.lexsort((frame, agent, scene_rank))]
 
 
+# The row groups of ``pq.write_table`` (pyarrow 26: ``row_group_size=None`` is min(rows, 1024 * 1024)):
+# a tracks file streamed scene by scene cuts its row groups at the same rows, so that its bytes are
+# those of the whole table written at once.
+ROW_GROUP_ROWS = 1024 * 1024
+
+
+class _OutOfOrder(Exception):
+    """A reader that declares ``scenes_in_store_order`` yielded a scene (or part) out of store order."""
+
+
+class _TrackFile:
+    """A dataset's tracks file appended scene by scene in store order, one ``ParquetWriter`` with
+    :func:`~trajprep.integrity.write_parquet`'s properties; rows are buffered into row groups of
+    exactly :data:`ROW_GROUP_ROWS` (the last one shorter), as ``pq.write_table`` of the whole table.
+
+    Parquet's pages follow the Arrow chunks of a column (the writer takes a chunk in batches), so each
+    row group's chunks are the whole table's: one per scene (a scene's table from one ``Tracks`` is
+    one chunk; the parts of a :class:`~trajprep.readers.base.TrackParts` scene are joined into one,
+    as ``Reader.read`` joins them).
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.rows = 0
+        self._writer = None
+        self._schema = None
+        self._pending: list[tuple[int, object]] = []  # (scene index, pyarrow.Table) not yet in a row group
+        self._buffered = 0
+
+    def add(self, scene: int, tracks: pl.DataFrame) -> None:
+        import pyarrow.parquet as pq
+
+        table = tracks.to_arrow()
+        if self._writer is None:
+            self._writer = pq.ParquetWriter(self.path, table.schema, **parquet_properties(DICTIONARY_COLUMNS))
+            self._schema = table.schema
+        self._pending.append((scene, table))
+        self._buffered += table.num_rows
+        self.rows += table.num_rows
+        while self._buffered >= ROW_GROUP_ROWS:
+            self._flush(ROW_GROUP_ROWS)
+
+    def _flush(self, n: int) -> None:
+        import pyarrow as pa
+
+        take, left, got = [], [], 0
+        for scene, table in self._pending:
+            k = min(n - got, table.num_rows)
+            if k > 0:
+                take.append((scene, table.slice(0, k)))
+            if k < table.num_rows:
+                left.append((scene, table.slice(k)))
+            got += k
+        self._pending, self._buffered = left, self._buffered - got
+        groups: list[tuple[int, list]] = []
+        for scene, table in take:
+            if groups and groups[-1][0] == scene:
+                groups[-1][1].append(table)
+            else:
+                groups.append((scene, [table]))
+        chunks = [tables[0] if len(tables) == 1 else pa.concat_tables(tables).combine_chunks() for _, tables in groups]
+        self._writer.write_table(pa.concat_tables(chunks), row_group_size=n)
+
+    def close(self, empty: pl.DataFrame) -> None:
+        """Write the last row group and the footer (``empty``: the table of a dataset without rows,
+        which ``pq.write_table`` writes as one row group of none)."""
+        import pyarrow.parquet as pq
+
+        if self._writer is None:
+            self._writer = pq.ParquetWriter(self.path, empty.to_arrow().schema, **parquet_properties(DICTIONARY_COLUMNS))
+        if self._buffered:
+            self._flush(self._buffered)
+        elif self.rows == 0:
+            self._writer.write_table(empty.to_arrow() if self._schema is None else self._schema.empty_table())
+        self._writer.close()
+
+
+def _stream_tracks(od: OutputDir, pending: contextlib.ExitStack, name: str, reader: Reader, data_root: Path) -> tuple[Path, int, list[dict[str, object]]] | None:
+    """Write ``reader``'s tracks file scene by scene (a temporary file, renamed with the others by
+    ``pending``): (its temporary path, rows, scene-table rows); None, with nothing left behind, when
+    the reader's scenes are not in store order (the caller then reads the dataset whole)."""
+    rel = dataset_file(name)
+    scene_rows: list[dict[str, object]] = []
+    last: tuple[str, str] | None = None
+    try:
+        with contextlib.ExitStack() as mine:
+            tmp = mine.enter_context(od.atomic(rel))
+            out = _TrackFile(tmp)
+            # closed on an error too: the reader may hold a spill directory to remove
+            with contextlib.closing(reader.scenes(data_root)) as scenes:
+                for index, (record, source) in enumerate(scenes):
+                    key = (record.scene, record.subset)  # Python orders str as polars' sort does (code points)
+                    if last is not None and key <= last:
+                        raise _OutOfOrder
+                    last = key
+                    parts = source.parts if isinstance(source, TrackParts) else () if source is None else (source,)
+                    rows = agents = 0
+                    last_agent = None
+                    for part in parts:
+                        table = sort_tracks(conform(part.table(name, record), TRACK_SCHEMA))
+                        check_track_convention(table, record)
+                        if table.height:
+                            ids = table["agent_id"]
+                            if last_agent is not None and ids[0] <= last_agent:
+                                raise _OutOfOrder  # the parts of one scene must be agent ranges in order
+                            last_agent = ids[-1]
+                            agents += ids.n_unique()
+                        rows += table.height
+                        out.add(index, table)
+                    scene_rows.append({**record.row(name, data_root, None), "rows": rows, "agents": agents})
+            out.close(conform(pl.DataFrame(), TRACK_SCHEMA))
+            pending.push(mine.pop_all())  # renamed when every file of the store is complete
+    except _OutOfOrder:
+        return None
+    return tmp, out.rows, scene_rows
+
+
 def write_store(
     out: Path | OutputDir,
-    produced: dict[str, SourceTables],
+    produced: dict[str, SourceTables | Reader],
     *,
     data_root: Path,
     options: dict[str, dict[str, object]],
@@ -104,6 +221,11 @@ def write_store(
     fresh: bool = False,
 ) -> dict[str, object]:
     """Write (or extend) the store at ``out`` with the datasets in ``produced``.
+
+    ``produced``: each dataset's tables, or its reader, which is read here one dataset at a time: a
+    reader whose scenes come in store order (``Reader.scenes_in_store_order``) is written scene by
+    scene, part by part, never held whole (docs/out-of-core.md); another is read whole
+    (``Reader.read``), sorted and written, as a table given is.
 
     Datasets already in the store and not in ``produced`` are kept as they are, unless ``fresh``.
     ``options``: what each dataset was read with, ``{dataset: {option: value}}`` (a dataset missing
@@ -128,20 +250,33 @@ def write_store(
             old_scenes = pl.read_parquet(scenes_path)
         kept_scenes = [old_scenes.filter(pl.col("dataset") == name) for name in datasets_meta if name not in produced]
     with contextlib.ExitStack() as pending:  # renames happen when every file is complete
-        for name, tables in produced.items():
-            tracks = sort_tracks(tables.tracks)
-            tmp = pending.enter_context(od.atomic(dataset_file(name)))
-            write_parquet(tracks, tmp, dictionary=DICTIONARY_COLUMNS)
+        for name, source in produced.items():
+            streamed = None
+            if isinstance(source, Reader):
+                with processing(data_root / name):
+                    streamed = _stream_tracks(od, pending, name, source, data_root) if source.scenes_in_store_order else None
+                    tables = source.read(data_root) if streamed is None else None
+            else:
+                tables = source
+            if streamed is None:
+                tracks = sort_tracks(tables.tracks)
+                tmp = pending.enter_context(od.atomic(dataset_file(name)))
+                write_parquet(tracks, tmp, dictionary=DICTIONARY_COLUMNS)
+                rows, dataset_scenes = tracks.height, tables.scenes
+                del tracks, tables
+            else:
+                tmp, rows, scene_rows = streamed
+                dataset_scenes = conform(scenes_frame(scene_rows), SCENE_SCHEMA)
             files[dataset_file(name)] = file_record(tmp)
             datasets_meta[name] = {
                 "file": dataset_file(name),
-                "rows": tracks.height,
-                "scenes": tables.scenes.height,
-                "agents": int(tables.scenes["agents"].sum()),
+                "rows": rows,
+                "scenes": dataset_scenes.height,
+                "agents": int(dataset_scenes["agents"].sum()),
                 "inputs": input_hashes[name],
                 "options": options.get(name, {}),
             }
-            kept_scenes.append(tables.scenes)
+            kept_scenes.append(dataset_scenes)
         scenes = pl.concat([conform(s, SCENE_SCHEMA) for s in kept_scenes]).sort(["dataset", "scene", "subset"])
         tmp = pending.enter_context(od.atomic(SCENES))
         write_parquet(scenes, tmp)

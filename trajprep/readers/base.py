@@ -15,6 +15,7 @@ A reader is one :class:`Reader` subclass (one module in :mod:`trajprep.readers`,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import struct
@@ -143,6 +144,16 @@ class Tracks:
         )
 
 
+@dataclass(frozen=True)
+class TrackParts:
+    """One scene's rows as consecutive parts, in store order (agent ranges, each part's rows in
+    (agent_id, frame) order, no agent in two parts): what a reader yields for a scene too big to hold
+    at once (the spec reader's big files, docs/out-of-core.md). The scene's record is complete when it
+    is yielded; ingest writes the parts one by one (``Reader.read`` concatenates them)."""
+
+    parts: Iterable[Tracks]
+
+
 @dataclass
 class SourceTables:
     """The tracks and scenes one reader produced (columns conformed to the store schema)."""
@@ -228,20 +239,36 @@ class Reader(ABC):
     def inputs(self, data_root: Path) -> list[Path]:
         """Every file ``read`` opens, sorted (:func:`existing_inputs`)."""
 
+    # True: ``scenes`` yields (scene, subset) strictly ascending, each scene's rows in store order, so
+    # ingest writes the tracks file scene by scene (bounded memory); ingest checks it and, where it
+    # does not hold, reads the dataset again whole. False (most built-in readers yield their scenes in
+    # file order): the whole table is sorted and written, as always (their stores' bytes stay).
+    scenes_in_store_order: ClassVar[bool] = False
+
     @abstractmethod
-    def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks | None]]:
-        """Each scene file's record and rows (None: a scene without rows), in store order."""
+    def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks | TrackParts | None]]:
+        """Each scene file's record and rows (None: a scene without rows; :class:`TrackParts`: rows
+        in parts), in store order."""
 
     def read(self, data_root: Path) -> SourceTables:
         """The track and scene tables of every scene ``scenes`` yields."""
         tracks: list[pl.DataFrame] = []
         rows: list[dict[str, object]] = []
-        for record, source in self.scenes(data_root):
-            table = None if source is None else source.table(self.name, record)
-            if table is not None:
-                check_track_convention(table, record)
-            tracks.extend([] if table is None else [table])
-            rows.append(record.row(self.name, data_root, table))
+        # closed on an error too: a reader's generator may hold a spill directory to remove
+        with contextlib.closing(self.scenes(data_root)) as scenes:
+            for record, source in scenes:
+                if isinstance(source, TrackParts):
+                    tables = [part.table(self.name, record) for part in source.parts]
+                    for part in tables:
+                        check_track_convention(part, record)
+                    # one chunk, as a scene's table from one Tracks is (the parquet pages follow chunks)
+                    table = pl.concat(tables, how="vertical_relaxed", rechunk=True) if tables else None
+                else:
+                    table = None if source is None else source.table(self.name, record)
+                    if table is not None:
+                        check_track_convention(table, record)
+                tracks.extend([] if table is None else [table])
+                rows.append(record.row(self.name, data_root, table))
         return SourceTables(pl.concat(tracks, how="vertical_relaxed"), scenes_frame(rows))
 
     def recorded_options(self) -> dict[str, object]:

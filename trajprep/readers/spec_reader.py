@@ -604,6 +604,9 @@ class SpecReader(Reader):
 
     name = "spec"
     spec: DatasetSpec
+    # scene_files' order (files sorted, then scene names) is the store's for most specs; ingest checks
+    # it and reads the dataset whole where it is not (write_store)
+    scenes_in_store_order = True
 
     def __init__(self, options: ReaderOptions | None = None, **changes: Any) -> None:
         super().__init__(options, **changes)
