@@ -28,13 +28,14 @@ import fnmatch
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, fields
+from dataclasses import replace as dataclass_replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import polars as pl
 
-from trajprep.errors import InputFormatError, SplitError, TrajprepError
+from trajprep.errors import InputFormatError, SplitError, TrajprepError, UnreadableInputError
 from trajprep.geometry import apply_homography
 from trajprep.readers.base import (
     Reader,
@@ -42,6 +43,7 @@ from trajprep.readers.base import (
     SceneRecord,
     SplitPart,
     SplitSpec,
+    TrackParts,
     Tracks,
     check_points,
     existing_inputs,
@@ -49,15 +51,19 @@ from trajprep.readers.base import (
     load_homography_txt,
     map_points,
 )
-from trajprep.readers.resample import cut_metadata, cut_scene_gaps, frame_clock, resample_tracks
+from trajprep.readers.resample import PIECE_ID_SCHEME, cut_metadata, cut_scene_gaps, frame_clock, piece_agent_ids, resample_tracks, track_pieces
+from trajprep.readers.spill import AgentRuns
 from trajprep.readers.spec import STEP_S, UNITS_TO_METRES, DatasetSpec, FilesSpec, SceneSettings, SpecError, SplitDef, check_matrix, parse_spec
 from trajprep.readers.text import (
     MAX_FRAME,
+    UTF8_BOM,
     _NOT_NUMERIC_TEXT,
     _fast_path_ok,
     check_frame_range,
+    check_readable,
     check_track_order,
     check_whitespace,
+    decode_text,
     integer_column,
     read_bytes,
     read_text,
@@ -181,9 +187,14 @@ def read_delimited(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
 def read_delimited_tokens(spec: DatasetSpec, path: Path, max_abs: float) -> RawRows:
     """:func:`read_delimited` through the token path alone: each line split into cells, every error
     named with its line and value (what the Arrow path falls back to, and what it is tested against)."""
+    return _tokens_from_text(spec, path, read_text(path), max_abs)
+
+
+def _tokens_from_text(spec: DatasetSpec, path: Path, text: str, max_abs: float) -> RawRows:
+    """:func:`read_delimited_tokens` of ``text`` (the file's, or a block's with the file's first lines)."""
     fmt, cols = spec.format, spec.columns
     delimiter = _DELIMITERS[fmt.delimiter]
-    text, head = _blank_lines(read_text(path), fmt.comment, fmt.header)
+    text, head = _blank_lines(text, fmt.comment, fmt.header)
     if fmt.header:
         if head is None:
             raise InputFormatError(path, None, "", "no header row (format.header = true)")
@@ -260,7 +271,8 @@ _ZERO_RUN_BYTES = b"0" * 200
 _NEG_EXPONENT_3_BYTES = re.compile(rb"[eE]-0*[1-9][0-9]{2}")
 
 
-def _arrow_rows(spec: DatasetSpec, data: bytes, delimiter: str, max_abs: float) -> RawRows | None:
+def _arrow_rows(spec: DatasetSpec, data: bytes, delimiter: str, max_abs: float,
+                start: tuple[int, int, str | None] | None = None, ncols: int | None = None) -> RawRows | None:
     """The rows of a delimited file of plain numbers (``data``: its bytes, BOM removed), parsed by
     Arrow, or None when the token path must look (it raises the error, or takes what this does not:
     quotes, blank-only lines, comments after the data, a header that names no column...).
@@ -269,12 +281,16 @@ def _arrow_rows(spec: DatasetSpec, data: bytes, delimiter: str, max_abs: float) 
     on the characters allowed here it accepts exactly the tokens :data:`~trajprep.readers.text.NUMBER`
     does, spaces and tabs around them trimmed as the token path's ``strip()`` (tests/test_spec_fast.py);
     every check of :func:`_numeric_rows` runs over the parsed columns.
+
+    ``start``, ``ncols``: for a block of a big file after its first (:meth:`SpecReader._blocks`), the
+    block's (0, its first line, the file's header line) and the file's number of columns (a block
+    whose rows have another width goes to the token path, which names the line).
     """
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
     fmt = spec.format
-    start = _data_start(data, fmt.comment, fmt.header)
+    start = _data_start(data, fmt.comment, fmt.header) if start is None else start
     if start is None:
         return None
     offset, first_line, head = start
@@ -290,7 +306,10 @@ def _arrow_rows(spec: DatasetSpec, data: bytes, delimiter: str, max_abs: float) 
     if not _plain_numbers(data, offset, delimiter) or (fmt.comment is not None and data.find(fmt.comment.encode(), offset) != -1):
         return None
     first_end = data.find(b"\n", offset)
-    ncols = data.count(delimiter.encode(), offset, len(data) if first_end == -1 else first_end) + 1
+    width = data.count(delimiter.encode(), offset, len(data) if first_end == -1 else first_end) + 1
+    if ncols is not None and width != ncols:
+        return None
+    ncols = width
     named = spec.columns.named()
     if fmt.header:
         names = [c.strip() for c in next(csv.reader([head], delimiter=delimiter))]
@@ -489,11 +508,12 @@ def _native_step(frames: np.ndarray, agents: np.ndarray, given: int | None, orde
 
 
 def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_path: str, key: str,
-                   order: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any], float, int]:
+                   order: np.ndarray | None = None, origin: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any], float, int]:
     """``rows`` on the 0.4 s grid: (arrays frames/times/agents/xy/lines/generated/classes, the record
     of what was done, native fps, frame step). ``order``: the rows' (agent, clock) order when the caller
     has it (``np.lexsort((lines, agents))`` of rows that passed :func:`check_track_order`: the same
-    permutation), so that it is not sorted again."""
+    permutation), so that it is not sorted again. ``origin``: the scene's first frame, when ``rows``
+    are a part of the scene (``subsample`` keeps the frames on the grid it sets)."""
     given_order = order
     clock, agents, xy, lines, classes = rows.clock, rows.agents, rows.xy, rows.lines, rows.classes
     fps = s.frame_rate
@@ -531,7 +551,7 @@ def resample_scene(rows: RawRows, s: SceneSettings, clock_is_frame: bool, spec_p
         frame_step = step if clock_is_frame else max(1, round(STEP_S * fps))
     elif method == "subsample":
         k = int(round(ratio)) * step
-        origin = int(clock.min()) if clock.size else 0
+        origin = (int(clock.min()) if clock.size else 0) if origin is None else origin
         keep = (clock - origin) % k == 0  # the scene's first frame sets the grid's phase
         frames, agents, xy, lines = clock[keep], agents[keep], xy[keep], lines[keep]
         classes = None if classes is None else classes[keep]
@@ -586,6 +606,28 @@ def _track_order(frames: np.ndarray, agents: np.ndarray, known: np.ndarray | Non
     return np.lexsort((frames, agents))
 
 
+# Files of this many bytes or more are read out of core (docs/out-of-core.md): below it the whole-file
+# path (~0.3 kB of memory per row, ~25 bytes a row of text: ~1.5 GiB at the threshold) is faster and
+# keeps its exact error order; above it memory grows with the file and a 50 M-row file would need
+# ~15-35 GiB. A class attribute of SpecReader (``stream_bytes``), so that tests can stream small files.
+STREAM_BYTES = 128 * 1024 * 1024
+# A block of a streamed file: Arrow parses ~0.6 M rows of it at a time (~30 MB of arrays); the token
+# path, where a block needs it, ~0.7 kB a row (~450 MB).
+BLOCK_BYTES = 16 * 1024 * 1024
+# The rows of one agent range of a streamed file, checked, resampled and written at once (~0.5 kB a
+# row at the peak of the last pass): ~500 MB.
+RANGE_ROWS = 1024 * 1024
+
+
+class _WholeFile(Exception):
+    """A big file the streamed path cannot start on."""
+
+
+def _earliest(errors: Sequence[InputFormatError]) -> InputFormatError:
+    """Of several ranges' errors, the one of the earliest line (errors without a line last)."""
+    return min(errors, key=lambda e: (e.line is None, e.line or 0))
+
+
 @dataclass(frozen=True)
 class SceneFile:
     """One scene of a spec dataset: its file, files entry and name (and its rows' selector in the file)."""
@@ -604,6 +646,10 @@ class SpecReader(Reader):
 
     name = "spec"
     spec: DatasetSpec
+    stream_bytes: int = STREAM_BYTES  # see the constants (class attributes: tests stream small files)
+    block_bytes: int = BLOCK_BYTES
+    range_rows: int = RANGE_ROWS
+    spill_dir: Path | None = None  # where the spill directory of a big file goes (None: the system's temporary directory)
     # scene_files' order (files sorted, then scene names) is the store's for most specs; ingest checks
     # it and reads the dataset whole where it is not (write_store)
     scenes_in_store_order = True
@@ -692,12 +738,19 @@ class SpecReader(Reader):
     def inputs(self, data_root: Path) -> list[Path]:
         """Every data file, homography file and image; parses the data (typed errors before anything is written)."""
         files: set[Path] = set()
+        held = 0
         for sf in self.scene_files(data_root):
             s, group, h_file, image = self._scene_paths(data_root, sf)
             files.add(sf.path)
             files |= {p for p in (h_file, image) if p is not None}
             self._homography(data_root, s, sf.scene, group or sf.scene, f"files[{sf.files.index}]")
-            self._read_rows(sf.path)
+            if sf.path in self._rows or self._streams(sf.path):
+                continue  # a big file is parsed block by block when the store is written
+            held += sf.path.stat().st_size
+            # parsed files are held until their scene is written: past stream_bytes of them (many
+            # files), the rest is parsed then, one at a time (still before the store's files are renamed)
+            if held <= self.stream_bytes:
+                self._read_rows(sf.path)
         have = {(sf.scene, sf.files.subset) for sf in self.scene_files(data_root)}
         for split in self.spec.splits:
             self._check_split_scenes(split, have)
@@ -715,12 +768,16 @@ class SpecReader(Reader):
                     if not _matching(entry, sorted(have)):
                         raise SpecError(self.spec.path, f"splits.{split.name}", f"fold {fold} phase {phase}: no scene {entry!r} in the files (scenes: {', '.join(sorted(scenes))})")
 
-    def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks]]:
-        spec, bound = self.spec, self.options.max_abs_coordinate
+    def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks | TrackParts]]:
+        spec = self.spec
         clock_is_frame = spec.columns.frame is not None
         scene_files = self.scene_files(data_root)
         last_use = {sf.path: i for i, sf in enumerate(scene_files)}
         for i, sf in enumerate(scene_files):
+            if self._streams(sf.path):  # a big file: read in blocks, sorted on disk, yielded in parts
+                with AgentRuns(self.spill_dir) as runs:
+                    yield from self._streamed_scene(data_root, sf, runs)
+                continue
             key = f"files[{sf.files.index}]"
             s, group, h_file, image = self._scene_paths(data_root, sf)
             rows = self._read_rows(sf.path)
@@ -736,54 +793,236 @@ class SpecReader(Reader):
             check_track_order(sf.path, rows.clock, rows.agents, rows.lines, by_agent)
             out, resampling, fps, frame_step = resample_scene(rows, s, clock_is_frame, spec.path, key, by_agent)
             out["agents"], piece = cut_scene_gaps(out["frames"], out["agents"], frame_step, path=sf.path, lines=out["lines"])
-            h_world = self._homography(data_root, s, sf.scene, group or sf.scene, key)
-            axes = s.axis_matrix()
-            raw = out["xy"]
-            if s.units == "px":
-                pixels = raw
-                if h_world is None:  # a scale: metres per pixel
-                    h_world = np.diag([s.scale, s.scale, 1.0])
-                    metres = raw * s.scale
-                else:
-                    metres = map_points(h_world, raw, path=sf.path, lines=out["lines"], max_abs=bound, what="metres through the homography")
-                if axes is not None:
-                    metres = apply_homography(axes, metres)
-            else:
-                factor = UNITS_TO_METRES[s.units]
-                metres = raw if factor == 1.0 else raw * factor
-                if axes is not None:
-                    metres = apply_homography(axes, metres)
-                pixels = None
-            h_store = None if h_world is None else (h_world if axes is None else axes @ h_world)
-            check_points(sf.path, out["lines"], metres, bound, "metres")
-            if pixels is None and h_store is not None:
-                pixels = map_points(np.linalg.inv(h_store), metres, path=sf.path, lines=out["lines"], max_abs=bound, what="pixels through inv(homography)")
-            wh = None if image is None else image_size(image, self.options.max_image_pixels)
-            if resampling["method"] == "linear":  # rounded native frames: still one row per (agent, frame), in time order
-                check_track_order(sf.path, out["frames"], out["agents"], np.arange(len(out["frames"])))
-            metadata: dict[str, Any] = {"resampling": resampling, "spec": {"dataset": spec.name, "files": sf.files.index}}
+            h_store, wh, tracks = self._placed(data_root, sf, s, group, image, out, resampling, by_agent if resampling["method"] == "none" else None)
+            metadata: dict[str, Any] = {"resampling": resampling}
             if piece is not None:  # a track with a gap: pieces with their own ids (the track convention)
                 metadata.update(cut_metadata(out["agents"], piece))
-            if s.units != "m" and s.units != "px":
-                metadata["source_units"] = s.units
             if rows.missing:
                 metadata["missing_positions"] = {"rows": rows.missing, "agents": rows.missing_agents, "meaning": spec.format.on_missing}
             if rows.dropped_classes:
                 metadata["dropped_classes_rows"] = rows.dropped_classes
-            caption = spec.scene_caption(sf.files, sf.scene, s.image_group or sf.scene)
-            if caption is not None:  # ingest enters it in captions.parquet (source user)
-                metadata["caption"] = {"text": caption[0], "key": caption[1]}
-            record = SceneRecord(sf.scene, sf.files.subset, sf.path, fps, frame_step, "px" if s.units == "px" else "m", h_store,
-                                 image_path=image, image_group=group, image_wh=wh, metadata=metadata)
-            # the store's row order, on these arrays: write_store's sort then finds the rows in order
-            # and copies no table (every check above has named its first bad row in file order)
-            order = _track_order(out["frames"], out["agents"], by_agent if resampling["method"] == "none" else None)
-            if order is not None:
-                out = {name: None if a is None else a[order] for name, a in out.items()}
-                metres, pixels = metres[order], None if pixels is None else pixels[order]
-            agent_class = "pedestrian" if out["classes"] is None else out["classes"]
-            yield record, TimedTracks(out["frames"], out["agents"], metres, pixels, out["lines"], agent_class, out["generated"], times=out["times"])
-            del rows, out, metres, pixels
+            yield self._record(sf, s, group, image, wh, fps, frame_step, h_store, metadata), tracks
+            del rows, out, tracks
+
+    def _record(self, sf: SceneFile, s: SceneSettings, group: str | None, image: Path | None, wh: tuple[int, int] | None,
+                fps: float, frame_step: int, h_store: np.ndarray | None, metadata: dict[str, Any]) -> SceneRecord:
+        """The scene's record; ``metadata``: what the rows told (resampling, pieces, missing rows...)."""
+        metadata = {"resampling": metadata["resampling"], "spec": {"dataset": self.spec.name, "files": sf.files.index}, **metadata}
+        if s.units != "m" and s.units != "px":
+            metadata["source_units"] = s.units
+        caption = self.spec.scene_caption(sf.files, sf.scene, s.image_group or sf.scene)
+        if caption is not None:  # ingest enters it in captions.parquet (source user)
+            metadata["caption"] = {"text": caption[0], "key": caption[1]}
+        return SceneRecord(sf.scene, sf.files.subset, sf.path, fps, frame_step, "px" if s.units == "px" else "m", h_store,
+                           image_path=image, image_group=group, image_wh=wh, metadata=metadata)
+
+    def _h_store(self, data_root: Path, sf: SceneFile, s: SceneSettings, group: str | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(pixels -> source metres, pixels -> stored metres) of a scene, or Nones."""
+        h_world = self._homography(data_root, s, sf.scene, group or sf.scene, f"files[{sf.files.index}]")
+        if s.units == "px" and h_world is None:  # a scale: metres per pixel
+            h_world = np.diag([s.scale, s.scale, 1.0])
+        axes = s.axis_matrix()
+        return h_world, None if h_world is None else (h_world if axes is None else axes @ h_world)
+
+    def _placed(self, data_root: Path, sf: SceneFile, s: SceneSettings, group: str | None, image: Path | None,
+                out: dict[str, np.ndarray], resampling: dict[str, Any],
+                known_order: np.ndarray | None) -> tuple[np.ndarray | None, tuple[int, int] | None, TimedTracks]:
+        """Resampled rows (``out``, ids cut) in metres and pixels, checked, in store order: (the stored
+        homography, the image's size, the rows). ``known_order``: their (agent, frame) order, if the
+        caller has it. (The checks in the order they always ran: an error names what it always did.)"""
+        bound = self.options.max_abs_coordinate
+        h_world, h_store = self._h_store(data_root, sf, s, group)
+        axes = s.axis_matrix()
+        raw = out["xy"]
+        if s.units == "px":
+            pixels = raw
+            if s.homography is None:
+                metres = raw * s.scale
+            else:
+                metres = map_points(h_world, raw, path=sf.path, lines=out["lines"], max_abs=bound, what="metres through the homography")
+            if axes is not None:
+                metres = apply_homography(axes, metres)
+        else:
+            factor = UNITS_TO_METRES[s.units]
+            metres = raw if factor == 1.0 else raw * factor
+            if axes is not None:
+                metres = apply_homography(axes, metres)
+            pixels = None
+        check_points(sf.path, out["lines"], metres, bound, "metres")
+        if pixels is None and h_store is not None:
+            pixels = map_points(np.linalg.inv(h_store), metres, path=sf.path, lines=out["lines"], max_abs=bound, what="pixels through inv(homography)")
+        wh = None if image is None else image_size(image, self.options.max_image_pixels)
+        if resampling["method"] == "linear":  # rounded native frames: still one row per (agent, frame), in time order
+            check_track_order(sf.path, out["frames"], out["agents"], np.arange(len(out["frames"])))
+        # the store's row order, on these arrays: write_store's sort then finds the rows in order
+        # and copies no table (every check above has named its first bad row in file order)
+        order = _track_order(out["frames"], out["agents"], known_order)
+        if order is not None:
+            out = {name: None if a is None else a[order] for name, a in out.items()}
+            metres, pixels = metres[order], None if pixels is None else pixels[order]
+        agent_class = "pedestrian" if out["classes"] is None else out["classes"]
+        return h_store, wh, TimedTracks(out["frames"], out["agents"], metres, pixels, out["lines"], agent_class, out["generated"], times=out["times"])
+
+    # -- big files (docs/out-of-core.md)
+    def _streams(self, path: Path) -> bool:
+        """Whether ``path`` is read out of core: a delimited file of ``stream_bytes`` or more, and a spec
+        whose features the streamed path has (a frame column; no class, scene or missing-marker column,
+        no keep_classes). Anything else, and every smaller file, is read whole as always."""
+        spec, fmt = self.spec, self.spec.format
+        named = spec.columns.named()
+        return (fmt.type == "text" and _DELIMITERS[fmt.delimiter] is not None and not fmt.missing and spec.columns.frame is not None
+                and "class" not in named and "scene" not in named and spec.keep_classes is None
+                and path.stat().st_size >= self.stream_bytes)
+
+    def _blocks(self, path: Path) -> Iterator[RawRows]:
+        """The rows of ``path`` block by block (``block_bytes``, cut after a line end), each block parsed
+        by the Arrow path or, where it refuses the block, by the token path, lines numbered in the
+        file: an error names the file's line. The token path sees a block after the file's first
+        lines (comments, header and first data row: the header names the columns, the first row sets
+        the width), and its lines are shifted back."""
+        delimiter = _DELIMITERS[self.spec.format.delimiter]
+        bound = self.options.max_abs_coordinate
+        check_readable(path, "input file", access=False)
+        try:
+            with open(path, "rb") as f:
+                carry, line, context, start = b"", 1, None, None
+                while True:
+                    chunk = f.read(self.block_bytes)
+                    data = carry + chunk
+                    if not data:
+                        return
+                    cut = data.rfind(b"\n") + 1 if chunk else len(data)  # the last block ends where the file does
+                    if cut == 0:
+                        carry = data  # no line end yet: read on
+                        continue
+                    block, carry = data[:cut], data[cut:]
+                    if context is None:  # the first block: what comes before the data, the width
+                        block = block[len(UTF8_BOM):] if block.startswith(UTF8_BOM) else block
+                        start = _data_start(block, self.spec.format.comment, self.spec.format.header)
+                        if start is None:
+                            raise _WholeFile
+                        end = block.find(b"\n", start[0])
+                        first_row = block[start[0] : len(block) if end == -1 else end + 1]
+                        context = (block[: start[0]], start[1], first_row.rstrip(b"\r\n").count(delimiter.encode()) + 1, first_row)
+                        rows = _arrow_rows(self.spec, block, delimiter, bound) or _tokens_from_text(self.spec, path, decode_text(path, block), bound)
+                    else:
+                        prefix, _, ncols, first_row = context
+                        rows = _arrow_rows(self.spec, block, delimiter, bound, start=(0, line, start[2]), ncols=ncols)
+                        if rows is None:
+                            rows = self._token_block(path, prefix + first_row, block, line)
+                    if rows is not None:
+                        yield rows
+                    line += block.count(b"\n")
+        except OSError as exc:
+            raise UnreadableInputError(path, "input file", exc.strerror or str(exc)) from exc
+
+    def _token_block(self, path: Path, head: bytes, block: bytes, line: int) -> RawRows | None:
+        """A block (its first line ``line`` of the file) through the token path after ``head`` (the
+        file's lines up to its first data row); None: no data row in it."""
+        head_lines = head.count(b"\n")
+        shift = line - 1 - head_lines  # a line of the text read here is that many lines earlier in the file
+        try:
+            rows = _tokens_from_text(self.spec, path, decode_text(path, head + block), self.options.max_abs_coordinate)
+        except InputFormatError as exc:
+            if exc.line is None or exc.line <= head_lines:
+                if exc.line is None and exc.problem.startswith("no data rows"):
+                    return None
+                raise
+            raise InputFormatError(exc.path, exc.line + shift, exc.value, exc.problem) from None
+        rows = rows.take(rows.lines > head_lines)  # not the file's first row again
+        rows.lines = rows.lines + shift
+        return rows if rows.clock.size else None
+
+    def _streamed_scene(self, data_root: Path, sf: SceneFile, runs: AgentRuns) -> Iterator[tuple[SceneRecord, TrackParts]]:
+        """One big file's scene: its blocks spilled as runs sorted by (agent, line), then three passes
+        over agent ranges of ``range_rows`` rows (every agent's rows in one range): the order check
+        and the native step; the resampling and the gap cut's facts (whether any track has a gap,
+        the rows out); then the parts yielded, in store order. The scene's record is the whole
+        file's, as the whole-file path makes it. Where several ranges have errors, the one of the
+        earliest line is raised (the whole-file path raises the first by kind: order, resampling,
+        points), after the ranges before it were yielded (ingest writes to a temporary file)."""
+        spec = self.spec
+        key = f"files[{sf.files.index}]"
+        s, group, _, image = self._scene_paths(data_root, sf)
+        origin = None
+        try:
+            for rows in self._blocks(sf.path):
+                runs.add(rows.agents, rows.lines, rows.clock, rows.xy)
+                low = int(rows.clock.min())
+                origin = low if origin is None else min(origin, low)
+                del rows
+        except _WholeFile:  # the data does not start within the first lines: the whole-file path judges it
+            raise TrajprepError(f"{sf.path}: the data rows do not start within the file's first {_PREFIX_LINES} lines (too big to read whole)") from None
+        if runs.rows == 0:
+            raise InputFormatError(sf.path, None, "", "no data rows (empty file)")
+        ranges = runs.ranges(self.range_rows)
+
+        def raw(first: int, last: int) -> RawRows:
+            r = runs.load(first, last)
+            return RawRows(r.clock, r.agents, r.xy, r.lines, None, None)
+
+        # pass 1: the order check of every track; the native step (the gcd of every track's steps)
+        errors: list[InputFormatError] = []
+        step_gcd = 0
+        for first, last in ranges:
+            rows = raw(first, last)
+            try:
+                check_track_order(sf.path, rows.clock, rows.agents, rows.lines, np.arange(rows.clock.size))
+            except InputFormatError as exc:
+                errors.append(exc)
+                continue
+            same = rows.agents[1:] == rows.agents[:-1]
+            steps = (rows.clock[1:] - rows.clock[:-1])[same]
+            if steps.size:
+                step_gcd = int(np.gcd(step_gcd, np.gcd.reduce(steps)))
+        if errors:
+            raise _earliest(errors)
+        settings = s if s.frame_step is not None else dataclass_replace(s, frame_step=step_gcd or 1)
+
+        def resampled(rows: RawRows) -> tuple[dict[str, np.ndarray], dict[str, Any], float, int]:
+            return resample_scene(rows, settings, True, spec.path, key, np.arange(rows.clock.size), origin=origin)
+
+        # pass 2: whether any track has a gap (then every id of the scene is cut), the record's counts
+        cut, split_tracks, rows_out, interpolated, resampling, fps, frame_step = False, 0, 0, 0, None, 0.0, 1
+        for first, last in ranges:
+            out, resampling, fps, frame_step = resampled(raw(first, last))
+            try:
+                ids, piece = cut_scene_gaps(out["frames"], out["agents"], frame_step, path=sf.path, lines=out["lines"])
+            except InputFormatError as exc:
+                errors.append(exc)
+                continue
+            if piece is not None:
+                cut, split_tracks = True, split_tracks + int(cut_metadata(ids, piece)["split_tracks"])
+            rows_out, interpolated = rows_out + resampling["rows_out"], interpolated + resampling["interpolated_rows"]
+        if errors:
+            raise _earliest(errors)
+        resampling = {**resampling, "rows_in": runs.rows, "rows_out": rows_out, "interpolated_rows": interpolated}
+        metadata: dict[str, Any] = {"resampling": resampling}
+        if cut:
+            metadata.update({"agent_id": PIECE_ID_SCHEME, "split_tracks": split_tracks})
+        h_store = self._h_store(data_root, sf, s, group)[1]
+        wh = None if image is None else image_size(image, self.options.max_image_pixels)
+        record = self._record(sf, s, group, image, wh, fps, frame_step, h_store, metadata)
+
+        def parts() -> Iterator[TimedTracks]:  # pass 3
+            failed: list[InputFormatError] = []
+            for first, last in ranges:
+                out, part_resampling, _, _ = resampled(raw(first, last))
+                try:
+                    if cut:  # every track of the scene, as cut_scene_gaps cuts a scene with a gap
+                        piece = track_pieces(out["agents"], out["frames"], frame_step)
+                        out["agents"] = piece_agent_ids(out["agents"], piece, path=sf.path, lines=out["lines"])
+                    _, _, tracks = self._placed(data_root, sf, s, group, None, out, part_resampling, None)
+                except InputFormatError as exc:
+                    failed.append(exc)  # the later ranges are checked, not yielded: the earliest line is raised
+                    continue
+                if not failed:
+                    yield tracks
+                del out, tracks
+            if failed:
+                raise _earliest(failed)
+
+        yield record, TrackParts(parts())
 
     def recorded_options(self) -> dict[str, object]:
         """The spec (path, sha256, parsed TOML) and the shared bounds: a changed spec re-ingests this dataset."""
