@@ -302,10 +302,14 @@ def prompt_paths(sizes: tuple[int, ...] = (16, 32, 48, 64, 96, 128, 256, 1024), 
 SCALE_BASE_ROWS = 50_000_000 // 64  # goal 2's 64x is the 50 M-row dataset
 
 
-def scale(work: Path, factors: list[int], layouts: list[str], walkers: int = 20) -> None:
+SCALE_STAGES = ("ingest", "label", "export")
+
+
+def scale(work: Path, factors: list[int], layouts: list[str], walkers: int = 20, stages: tuple[str, ...] = SCALE_STAGES) -> None:
     """Goal 2's table: a ``walkers`` crowd of ``SCALE_BASE_ROWS`` x factor rows, as many files (one per
     ~781 k rows) or one big file, through ingest, label (train phase: the largest) and export
-    (test phase) as a user runs them; wall, CPU and peak RSS of each process."""
+    (test phase) as a user runs them; wall, CPU and peak RSS of each process. ``stages``: the ones to
+    run (in this order; a stage left out shows "-", and the ones after it need it: ingest first)."""
     print(f"load before: {loadavg()}")
     print("| rows | layout | files | generate | ingest: wall, CPU, peak RSS | label train: wall, CPU, peak RSS | export test: wall, CPU, peak RSS | load after |")
     print("|---:|---|---:|---|---|---|---|---|")
@@ -324,6 +328,9 @@ def scale(work: Path, factors: list[int], layouts: list[str], walkers: int = 20)
                         ["label", "--store", str(store), "--split", "crowd-time", "--phases", "train"],
                         ["export", "--store", str(store), "--split", "crowd-time", "--phases", "test",
                          "--variants", "meter-nocontext", "--out", str(d / "corpus"), "--quiet"]):
+                if cmd[0] not in stages:
+                    cells.append("-")
+                    continue
                 try:
                     wall, rss, cpu = timed(cmd)
                     cells.append(f"{wall:.1f} s, {cpu:.1f} s, {rss:,} MiB")
@@ -349,11 +356,12 @@ def main() -> None:
     parser.add_argument("--prompts", action="store_true", help="time the full-sort and k-d tree prompt sets by window size")
     parser.add_argument("--scale", default=None, metavar="1,4,16,64", help="goal 2: crowds of 781,250 x these rows through ingest, label, export")
     parser.add_argument("--layouts", default="many,one", help="--scale: many files, one big file, or both")
+    parser.add_argument("--stages", default=",".join(SCALE_STAGES), help="--scale: the stages to time (ingest,label,export; ingest is needed by the others)")
     args = parser.parse_args()
     if args.scale:
         factors, layouts = [int(f) for f in args.scale.split(",")], args.layouts.split(",")
         with tempfile.TemporaryDirectory(dir=args.out) as tmp:
-            scale(Path(tmp), factors, layouts)
+            scale(Path(tmp), factors, layouts, stages=tuple(args.stages.split(",")))
         return
     if args.prompts:
         prompt_paths()

@@ -865,18 +865,19 @@ class SpecReader(Reader):
 
     # -- big files (docs/out-of-core.md)
     def _streams(self, path: Path) -> bool:
-        """Whether ``path`` is read out of core: a delimited file of ``stream_bytes`` or more, and a spec
+        """Whether ``path`` is read out of core: a text file of ``stream_bytes`` or more, and a spec
         whose features the streamed path has (a frame column; no class, scene or missing-marker column,
         no keep_classes). Anything else, and every smaller file, is read whole as always."""
         spec, fmt = self.spec, self.spec.format
         named = spec.columns.named()
-        return (fmt.type == "text" and _DELIMITERS[fmt.delimiter] is not None and not fmt.missing and spec.columns.frame is not None
+        return (fmt.type == "text" and not fmt.missing and spec.columns.frame is not None
                 and "class" not in named and "scene" not in named and spec.keep_classes is None
                 and path.stat().st_size >= self.stream_bytes)
 
     def _blocks(self, path: Path) -> Iterator[RawRows]:
         """The rows of ``path`` block by block (``block_bytes``, cut after a line end), each block parsed
-        by the Arrow path or, where it refuses the block, by the token path, lines numbered in the
+        by the Arrow path (comma, tab, semicolon) or, where it refuses the block or the file is
+        whitespace-delimited, by the token path, lines numbered in the
         file: an error names the file's line. The token path sees a block after the file's first
         lines (comments, header and first data row: the header names the columns, the first row sets
         the width), and its lines are shifted back."""
@@ -903,11 +904,14 @@ class SpecReader(Reader):
                             raise _WholeFile
                         end = block.find(b"\n", start[0])
                         first_row = block[start[0] : len(block) if end == -1 else end + 1]
-                        context = (block[: start[0]], start[1], first_row.rstrip(b"\r\n").count(delimiter.encode()) + 1, first_row)
-                        rows = _arrow_rows(self.spec, block, delimiter, bound) or _tokens_from_text(self.spec, path, decode_text(path, block), bound)
+                        ncols = None if delimiter is None else first_row.rstrip(b"\r\n").count(delimiter.encode()) + 1
+                        context = (block[: start[0]], ncols, first_row)
+                        rows = None if delimiter is None else _arrow_rows(self.spec, block, delimiter, bound)
+                        if rows is None:
+                            rows = _tokens_from_text(self.spec, path, decode_text(path, block), bound)
                     else:
-                        prefix, _, ncols, first_row = context
-                        rows = _arrow_rows(self.spec, block, delimiter, bound, start=(0, line, start[2]), ncols=ncols)
+                        prefix, ncols, first_row = context
+                        rows = None if delimiter is None else _arrow_rows(self.spec, block, delimiter, bound, start=(0, line, start[2]), ncols=ncols)
                         if rows is None:
                             rows = self._token_block(path, prefix + first_row, block, line)
                     if rows is not None:
