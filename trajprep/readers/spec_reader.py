@@ -770,7 +770,6 @@ class SpecReader(Reader):
 
     def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks | TrackParts]]:
         spec = self.spec
-        clock_is_frame = spec.columns.frame is not None
         scene_files = self.scene_files(data_root)
         last_use = {sf.path: i for i, sf in enumerate(scene_files)}
         for i, sf in enumerate(scene_files):
@@ -778,31 +777,37 @@ class SpecReader(Reader):
                 with AgentRuns(self.spill_dir) as runs:
                     yield from self._streamed_scene(data_root, sf, runs)
                 continue
-            key = f"files[{sf.files.index}]"
-            s, group, h_file, image = self._scene_paths(data_root, sf)
             rows = self._read_rows(sf.path)
             if last_use[sf.path] == i:  # its last scene: the parsed file is not held while the store is written
                 del self._rows[sf.path]
             if spec.columns.scene is not None:
                 rows = rows.take(rows.scenes == sf.scene)
-            if rows.clock.size == 0:
-                raise InputFormatError(sf.path, None, sf.scene, "no rows left for this scene (after keep_classes / missing positions)")
-            # one sort of the rows by (agent, line): the order check, the native step, the resampling
-            # and the store's row order all use it (on rows that pass the check, it is (agent, clock))
-            by_agent = np.lexsort((rows.lines, rows.agents))
-            check_track_order(sf.path, rows.clock, rows.agents, rows.lines, by_agent)
-            out, resampling, fps, frame_step = resample_scene(rows, s, clock_is_frame, spec.path, key, by_agent)
-            out["agents"], piece = cut_scene_gaps(out["frames"], out["agents"], frame_step, path=sf.path, lines=out["lines"])
-            h_store, wh, tracks = self._placed(data_root, sf, s, group, image, out, resampling, by_agent if resampling["method"] == "none" else None)
-            metadata: dict[str, Any] = {"resampling": resampling}
-            if piece is not None:  # a track with a gap: pieces with their own ids (the track convention)
-                metadata.update(cut_metadata(out["agents"], piece))
-            if rows.missing:
-                metadata["missing_positions"] = {"rows": rows.missing, "agents": rows.missing_agents, "meaning": spec.format.on_missing}
-            if rows.dropped_classes:
-                metadata["dropped_classes_rows"] = rows.dropped_classes
-            yield self._record(sf, s, group, image, wh, fps, frame_step, h_store, metadata), tracks
-            del rows, out, tracks
+            yield self._scene_from_rows(data_root, sf, rows)
+            del rows
+
+    def _scene_from_rows(self, data_root: Path, sf: SceneFile, rows: RawRows) -> tuple[SceneRecord, TimedTracks]:
+        """One scene from its parsed rows, whole (the path of every file below ``stream_bytes``)."""
+        spec = self.spec
+        clock_is_frame = spec.columns.frame is not None
+        key = f"files[{sf.files.index}]"
+        s, group, _, image = self._scene_paths(data_root, sf)
+        if rows.clock.size == 0:
+            raise InputFormatError(sf.path, None, sf.scene, "no rows left for this scene (after keep_classes / missing positions)")
+        # one sort of the rows by (agent, line): the order check, the native step, the resampling
+        # and the store's row order all use it (on rows that pass the check, it is (agent, clock))
+        by_agent = np.lexsort((rows.lines, rows.agents))
+        check_track_order(sf.path, rows.clock, rows.agents, rows.lines, by_agent)
+        out, resampling, fps, frame_step = resample_scene(rows, s, clock_is_frame, spec.path, key, by_agent)
+        out["agents"], piece = cut_scene_gaps(out["frames"], out["agents"], frame_step, path=sf.path, lines=out["lines"])
+        h_store, wh, tracks = self._placed(data_root, sf, s, group, image, out, resampling, by_agent if resampling["method"] == "none" else None)
+        metadata: dict[str, Any] = {"resampling": resampling}
+        if piece is not None:  # a track with a gap: pieces with their own ids (the track convention)
+            metadata.update(cut_metadata(out["agents"], piece))
+        if rows.missing:
+            metadata["missing_positions"] = {"rows": rows.missing, "agents": rows.missing_agents, "meaning": spec.format.on_missing}
+        if rows.dropped_classes:
+            metadata["dropped_classes_rows"] = rows.dropped_classes
+        return self._record(sf, s, group, image, wh, fps, frame_step, h_store, metadata), tracks
 
     def _record(self, sf: SceneFile, s: SceneSettings, group: str | None, image: Path | None, wh: tuple[int, int] | None,
                 fps: float, frame_step: int, h_store: np.ndarray | None, metadata: dict[str, Any]) -> SceneRecord:
@@ -955,8 +960,12 @@ class SpecReader(Reader):
                 low = int(rows.clock.min())
                 origin = low if origin is None else min(origin, low)
                 del rows
-        except _WholeFile:  # the data does not start within the first lines: the whole-file path judges it
-            raise TrajprepError(f"{sf.path}: the data rows do not start within the file's first {_PREFIX_LINES} lines (too big to read whole)") from None
+        except _WholeFile:
+            # the data does not start within the first lines, or a line before it is no UTF-8: the
+            # whole-file path reads it (and names the error, if there is one)
+            yield self._scene_from_rows(data_root, sf, self._read_rows(sf.path))
+            del self._rows[sf.path]
+            return
         if runs.rows == 0:
             raise InputFormatError(sf.path, None, "", "no data rows (empty file)")
         ranges = runs.ranges(self.range_rows)
