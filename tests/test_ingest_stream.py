@@ -201,3 +201,41 @@ def test_row_groups_are_those_of_write_table(tmp_path: Path, monkeypatch: pytest
     parts = [table.filter(pl.col("scene") == s) for s in sorted(set(table["scene"]))]
     pq.write_table(pl.concat(parts).to_arrow(), tmp_path / "whole.parquet", row_group_size=7000, **parquet_properties(DICTIONARY_COLUMNS))
     assert _sha(tmp_path / "whole.parquet") == _sha(tmp_path / "scenes" / "tracks" / "crowd.parquet")
+
+
+def test_spec_files_out_of_store_order_and_past_the_parse_budget(crowd: Path, tmp_path: Path) -> None:
+    """A spec whose files come in the reverse of store order (two files entries, crowd-0001 first) is
+    noticed by the scene writer and read again whole; one whose files are each below stream_bytes
+    but together above it has the later ones parsed when their scene is written, not by inputs():
+    both give the bytes of the whole-table path (a reader not declared in store order)."""
+    text = crowd.read_text().replace('[[files]]\nglob = "crowd-*.csv"\n', '[[files]]\nglob = "crowd-0001.csv"\n\n[[files]]\nglob = "crowd-0000.csv"\n')
+    assert text != crowd.read_text()
+    reversed_spec = tmp_path / "reversed.toml"
+    reversed_spec.write_text(text)
+    data, size = crowd.parent, (crowd.parent / "crowd-0000.csv").stat().st_size
+    for spec in (reversed_spec, crowd):
+        reader = _crowd_reader(spec)
+        table_path = type("TablePath", (reader,), {"scenes_in_store_order": False})
+        budget = type("Budget", (reader,), {"stream_bytes": size + 1})  # no file streamed; one parsed by inputs()
+        ingest(data, tmp_path / f"{spec.stem}-whole", None, readers=(table_path,), verify_data="off")
+        for variant in (reader, budget):
+            out = tmp_path / f"{spec.stem}-{variant.__name__}"
+            ingest(data, out, None, readers=(variant,), verify_data="off")
+            _same_stores(tmp_path / f"{spec.stem}-whole", out, "crowd")
+
+
+def test_big_file_whose_data_starts_late_is_read_whole(tmp_path: Path) -> None:
+    """A file to stream whose data starts after 1,000 comment lines (past what the block reader looks
+    at) is read by the whole-file path instead: the same store, its lines counted from the top."""
+    data = tmp_path / "data"
+    made = make_crowd(data, 5, 200, files=1)
+    path = made.files[0]
+    path.write_text("".join(f"# note {i}\n" for i in range(1001)) + path.read_text())
+    spec = made.spec
+    spec.write_text(spec.read_text().replace('header = true', 'header = true\ncomment = "#"'))
+    reader = _crowd_reader(spec)
+    ingest(data, tmp_path / "whole", None, readers=(reader,), verify_data="off")
+    ingest(data, tmp_path / "streamed", None, readers=(_streamed(reader, tmp_path / "spill"),), verify_data="off")
+    _same_stores(tmp_path / "whole", tmp_path / "streamed", "crowd")
+    assert pl.read_parquet(tmp_path / "streamed" / "tracks" / "crowd.parquet")["source_line"].min() == 1003
+    assert list((tmp_path / "spill").iterdir()) == []
