@@ -736,7 +736,9 @@ class SpecReader(Reader):
         return s, (group if s.image is not None or s.image_group is not None else None), h_file, image
 
     def inputs(self, data_root: Path) -> list[Path]:
-        """Every data file, homography file and image; parses the data (typed errors before anything is written)."""
+        """Every data file, homography file and image; parses the data (typed errors before the store
+        is touched), except a big file (read in blocks when its scene is written) and the files past
+        ``stream_bytes`` of parsed text (parsed one at a time then, so that they are not all held)."""
         files: set[Path] = set()
         held = 0
         for sf in self.scene_files(data_root):
