@@ -205,7 +205,8 @@ def test_row_groups_are_those_of_write_table(tmp_path: Path, monkeypatch: pytest
 
 def test_spec_files_out_of_store_order_and_past_the_parse_budget(crowd: Path, tmp_path: Path) -> None:
     """A spec whose files come in the reverse of store order (two files entries, crowd-0001 first) is
-    noticed by the scene writer and read again whole; one whose files are each below stream_bytes
+    read whole and sorted (``in_store_order`` is False: no scene writer, no second parse); one whose
+    files are each below stream_bytes
     but together above it has the later ones parsed when their scene is written, not by inputs():
     both give the bytes of the whole-table path (a reader not declared in store order)."""
     text = crowd.read_text().replace('[[files]]\nglob = "crowd-*.csv"\n', '[[files]]\nglob = "crowd-0001.csv"\n\n[[files]]\nglob = "crowd-0000.csv"\n')
@@ -215,9 +216,10 @@ def test_spec_files_out_of_store_order_and_past_the_parse_budget(crowd: Path, tm
     data, size = crowd.parent, (crowd.parent / "crowd-0000.csv").stat().st_size
     for spec in (reversed_spec, crowd):
         reader = _crowd_reader(spec)
-        table_path = type("TablePath", (reader,), {"scenes_in_store_order": False})
+        table_path = type("TablePath", (reader,), {"in_store_order": lambda self, data_root: False})
         budget = type("Budget", (reader,), {"stream_bytes": size + 1})  # no file streamed; one parsed by inputs()
         ingest(data, tmp_path / f"{spec.stem}-whole", None, readers=(table_path,), verify_data="off")
+        assert reader().in_store_order(data) == (spec == crowd)
         for variant in (reader, budget):
             out = tmp_path / f"{spec.stem}-{variant.__name__}"
             ingest(data, out, None, readers=(variant,), verify_data="off")

@@ -223,7 +223,7 @@ def write_store(
     """Write (or extend) the store at ``out`` with the datasets in ``produced``.
 
     ``produced``: each dataset's tables, or its reader, which is read here one dataset at a time: a
-    reader whose scenes come in store order (``Reader.scenes_in_store_order``) is written scene by
+    reader whose scenes come in store order (``Reader.in_store_order``) is written scene by
     scene, part by part, never held whole (docs/out-of-core.md); another is read whole
     (``Reader.read``), sorted and written, as a table given is.
 
@@ -254,7 +254,7 @@ def write_store(
             streamed = None
             if isinstance(source, Reader):
                 with processing(data_root / name):
-                    streamed = _stream_tracks(od, pending, name, source, data_root) if source.scenes_in_store_order else None
+                    streamed = _stream_tracks(od, pending, name, source, data_root) if source.in_store_order(data_root) else None
                     tables = source.read(data_root) if streamed is None else None
             else:
                 tables = source

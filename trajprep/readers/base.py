@@ -245,6 +245,11 @@ class Reader(ABC):
     # file order): the whole table is sorted and written, as always (their stores' bytes stay).
     scenes_in_store_order: ClassVar[bool] = False
 
+    def in_store_order(self, data_root: Path) -> bool:
+        """Whether ``scenes`` yields store order for this data (ingest then writes scene by scene):
+        :attr:`scenes_in_store_order`, unless the reader knows better for the data at hand."""
+        return self.scenes_in_store_order
+
     @abstractmethod
     def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks | TrackParts | None]]:
         """Each scene file's record and rows (None: a scene without rows; :class:`TrackParts`: rows

@@ -650,9 +650,20 @@ class SpecReader(Reader):
     block_bytes: int = BLOCK_BYTES
     range_rows: int = RANGE_ROWS
     spill_dir: Path | None = None  # where the spill directory of a big file goes (None: the system's temporary directory)
-    # scene_files' order (files sorted, then scene names) is the store's for most specs; ingest checks
-    # it and reads the dataset whole where it is not (write_store)
-    scenes_in_store_order = True
+    def in_store_order(self, data_root: Path) -> bool:
+        """Whether the scenes come in store order: scene_files' order (files sorted, then scene names)
+        is the store's for most specs; where it is not, ingest sorts and writes the dataset whole
+        (as always: the same bytes), unless a file is big (then they are yielded sorted)."""
+        keys = [(sf.scene, sf.files.subset) for sf in self._scene_order(data_root)]
+        return all(a < b for a, b in zip(keys, keys[1:]))
+
+    def _scene_order(self, data_root: Path) -> list[SceneFile]:
+        """The scenes in the order ``scenes`` yields them: scene_files' (the order errors always came
+        in), or, where a file is big, store order, so that no scene needs holding whole."""
+        scene_files = self.scene_files(data_root)
+        if any(self._streams(sf.path) for sf in scene_files):
+            return sorted(scene_files, key=lambda sf: (sf.scene, sf.files.subset))
+        return scene_files
 
     def __init__(self, options: ReaderOptions | None = None, **changes: Any) -> None:
         super().__init__(options, **changes)
@@ -772,7 +783,7 @@ class SpecReader(Reader):
 
     def scenes(self, data_root: Path) -> Iterator[tuple[SceneRecord, Tracks | TrackParts]]:
         spec = self.spec
-        scene_files = self.scene_files(data_root)
+        scene_files = self._scene_order(data_root)
         last_use = {sf.path: i for i, sf in enumerate(scene_files)}
         for i, sf in enumerate(scene_files):
             if self._streams(sf.path):  # a big file: read in blocks, sorted on disk, yielded in parts
