@@ -795,8 +795,10 @@ class SpecReader(Reader):
                 del self._rows[sf.path]
             if spec.columns.scene is not None:
                 rows = rows.take(rows.scenes == sf.scene)
-            yield self._scene_from_rows(data_root, sf, rows)
-            del rows
+            scene = self._scene_from_rows(data_root, sf, rows)
+            del rows  # the parsed rows are not held while the store writes the scene
+            yield scene
+            del scene
 
     def _scene_from_rows(self, data_root: Path, sf: SceneFile, rows: RawRows) -> tuple[SceneRecord, TimedTracks]:
         """One scene from its parsed rows, whole (the path of every file below ``stream_bytes``)."""
