@@ -93,10 +93,12 @@ def write_parquet(frame: pl.DataFrame, path: Path, *, dictionary: bool | Sequenc
     own writer has no page checksums). ``dictionary``: the columns to dictionary-encode (all: True)."""
     import pyarrow.parquet as pq
 
-    pq.write_table(frame.to_arrow(), path, **_parquet_properties(dictionary))
+    pq.write_table(frame.to_arrow(), path, **parquet_properties(dictionary))
 
 
-def _parquet_properties(dictionary: bool | Sequence[str]) -> dict[str, object]:
+def parquet_properties(dictionary: bool | Sequence[str] = True) -> dict[str, object]:
+    """The writer properties of :func:`write_parquet` (``pq.write_table`` and ``pq.ParquetWriter``
+    take the same ones: a file appended row group by row group is the file ``write_parquet`` makes)."""
     return {"compression": "zstd", "write_statistics": True, "write_page_checksum": True,
             "use_dictionary": dictionary if isinstance(dictionary, bool) else list(dictionary)}
 
@@ -113,7 +115,7 @@ def parquet_appender(path: Path, *, dictionary: bool | Sequence[str] = True) -> 
     def append(frame: pl.DataFrame) -> None:
         table = frame.to_arrow()
         if not writer:
-            writer.append(pq.ParquetWriter(path, table.schema, **_parquet_properties(dictionary)))
+            writer.append(pq.ParquetWriter(path, table.schema, **parquet_properties(dictionary)))
         writer[0].write_table(table)
 
     try:
