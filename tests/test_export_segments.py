@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from trajprep.corpus import writer
-from trajprep.corpus.export import ExportOptions, PhaseSpec, export_corpus, split_phases
+from trajprep.corpus.export import Exporter, ExportOptions, PhaseSpec, export_corpus, split_phases
 from trajprep.corpus.inputs import load_phase, phase_inputs, segmented
 from trajprep.corpus.variants import Variant
 from trajprep.splits import SplitPart
@@ -83,7 +83,7 @@ def test_compressed_train_phase_in_segments_is_the_same(store: TrackStore, eth_t
     """A train file (200 augmentations, the seeded neighbour shuffle going on across segments),
     compressed, with chunks of 2 targets so that many chunks straddle a segment end: each is still
     one frame (built in two parts), and the file has the whole export's bytes; --jobs 2 on a
-    segmented phase builds in-process, the same bytes."""
+    segmented phase builds in-process, the same bytes, and says so."""
     monkeypatch.setattr(writer, "CHUNK_BYTES", 1 << 20)
     options = ExportOptions(variants=variants("meter-nocontext"), compress=codec, jobs=2, content_digest=True)
     whole, parts = export_both(store, tmp_path, eth_train, options, TRAIN_ROWS)
@@ -91,6 +91,10 @@ def test_compressed_train_phase_in_segments_is_the_same(store: TrackStore, eth_t
     assert any(seg.first_target % 2 for seg in phase_inputs(store, eth_train.parts, train=True, max_rows=TRAIN_ROWS))  # chunks straddle segment ends
     entry = parts[1][f"hotel-train-8-12-meter-nocontext.json{writer.COMPRESSORS[codec]}"]
     assert entry["augmentations"] == 200 and entry["records"]["forecast"] == 200 * entry["targets"]
+    if codec == "zstd":  # the user is told that --jobs did not start workers
+        exporter = Exporter(store, tmp_path / "told", replace(options, segment_rows=TRAIN_ROWS, trainer_config=False))
+        exporter.export([eth_train])
+        assert exporter.notes == ["hotel train: too large to hold, exported in segments in this process (--jobs applies to phases that fit)"]
 
 
 def test_train_golden_file_in_segments(train_mini_store: Path, shared_root: Path, tmp_path: Path) -> None:
