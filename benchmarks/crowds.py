@@ -302,17 +302,18 @@ def prompt_paths(sizes: tuple[int, ...] = (16, 32, 48, 64, 96, 128, 256, 1024), 
 SCALE_BASE_ROWS = 50_000_000 // 64  # goal 2's 64x is the 50 M-row dataset
 
 
-SCALE_STAGES = ("ingest", "label", "export")
+SCALE_STAGES = ("ingest", "label", "export", "baselines")
 
 
 def scale(work: Path, factors: list[int], layouts: list[str], walkers: int = 20, stages: tuple[str, ...] = SCALE_STAGES) -> None:
     """Goal 2's table: a ``walkers`` crowd of ``SCALE_BASE_ROWS`` x factor rows, as many files (one per
     ~781 k rows) or one big file, through ingest, label (train phase: the largest) and export
-    (test phase) as a user runs them; wall, CPU and peak RSS of each process. ``stages``: the ones to
+    (test phase) and eval baselines (the test windows) as a user runs them; wall, CPU and peak RSS of
+    each process, and the test phase's targets (from the corpus manifest). ``stages``: the ones to
     run (in this order; a stage left out shows "-", and the ones after it need it: ingest first)."""
     print(f"load before: {loadavg()}")
-    print("| rows | layout | files | generate | ingest: wall, CPU, peak RSS | label train: wall, CPU, peak RSS | export test: wall, CPU, peak RSS | load after |")
-    print("|---:|---|---:|---|---|---|---|---|")
+    print("| rows | layout | files | generate | ingest: wall, CPU, peak RSS | label train: wall, CPU, peak RSS | export test: wall, CPU, peak RSS | test targets | baselines test: wall, CPU, peak RSS | load after |")
+    print("|---:|---|---:|---|---|---|---|---:|---|---|")
     for factor in factors:
         rows = SCALE_BASE_ROWS * factor
         seconds = rows / (walkers * RATE_HZ)
@@ -327,8 +328,14 @@ def scale(work: Path, factors: list[int], layouts: list[str], walkers: int = 20,
             for cmd in (["ingest", "--spec", str(crowd.spec), "--data", str(d / "data"), "--out", str(store)],
                         ["label", "--store", str(store), "--split", "crowd-time", "--phases", "train"],
                         ["export", "--store", str(store), "--split", "crowd-time", "--phases", "test",
-                         "--variants", "meter-nocontext", "--out", str(d / "corpus"), "--quiet"]):
-                if cmd[0] not in stages:
+                         "--variants", "meter-nocontext", "--out", str(d / "corpus"), "--quiet"],
+                        ["eval", "baselines", "--store", str(store), "--split", "crowd-time"]):
+                if cmd[0] == "eval":
+                    cells.append(_corpus_targets(d / "corpus"))
+                    stage = "baselines"
+                else:
+                    stage = cmd[0]
+                if stage not in stages:
                     cells.append("-")
                     continue
                 try:
@@ -337,9 +344,20 @@ def scale(work: Path, factors: list[int], layouts: list[str], walkers: int = 20,
                 except SystemExit as exc:  # a stage that fails (memory) ends this size's row
                     cells.append(f"failed: {exc}")
                     break
-            cells += ["-"] * (3 - len(cells))
+            cells += ["-"] * (5 - len(cells))
             print(f"| {crowd.rows:,} | {layout} | {files} | {gen:.1f} s | {' | '.join(cells)} | {loadavg()} |", flush=True)
             subprocess.run(["rm", "-rf", str(d)], check=True)  # the data, store and corpus this run made
+
+
+def _corpus_targets(corpus: Path) -> str:
+    """The exported test file's targets, as its corpus manifest records them ("-" without one)."""
+    import json
+
+    try:
+        files = json.loads((corpus / "manifest.json").read_text())["files"]
+    except (OSError, ValueError, KeyError):
+        return "-"
+    return f"{sum(entry['targets'] for entry in files.values()):,}"
 
 
 def main() -> None:
