@@ -52,7 +52,8 @@ class StreamShards(_BaseExamplesIterable):
     """Shards ``(i, n)`` of one corpus stream as a ``datasets`` examples iterable.
 
     ``open_stream(epoch=e)`` gives the :class:`~trajprep.corpus.stream.CorpusStream` (opened once per
-    iteration: one phase load per DataLoader worker); its ``records(shard)`` or, with ``arrow``,
+    iteration: one phase load per DataLoader worker; a phase in segments is never loaded whole, one
+    counting pass instead); its ``records(shard)`` or, with ``arrow``,
     ``tables(shard)`` are the shards' contents. The epoch is ``first_epoch`` plus the iterating
     dataset's.
     """

@@ -22,6 +22,10 @@ lists of 64; ~3 k/s one at a time) however many workers there are, tables at ~10
 workers on two cores (``benchmarks/stream.py``): they cross as buffers. The Hugging Face dataset
 is then Arrow-backed: ``.with_format("arrow")``, ``.iter(batch_size=...)``, ``.batch(...)`` and
 ``.map(..., batched=True)`` on it work on tables; iterating it plainly still gives the dicts.
+
+**A phase larger than memory** (its scene files above ``segment_rows`` track rows, 2 M by default):
+each process's stream reads it in segments (:mod:`trajprep.corpus.stream`), the same records, the
+whole phase never in memory.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from trajprep.corpus.variants import Variant
 from trajprep.splits import SplitPart
 from trajprep.store import TrackStore
 from trajprep.tasks import TASKS, TaskRegistry
+from trajprep.windows import SEGMENT_ROWS
 
 if TYPE_CHECKING:
     import datasets
@@ -50,19 +55,20 @@ WORKER_CHUNK_BYTES = 4 << 20
 
 def _worker_stream(
     store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry, augment: str, seed: int, epoch: int = 0,
-    parts: tuple[SplitPart, ...] | None = None, chat: ChatForm | None = None,
+    parts: tuple[SplitPart, ...] | None = None, chat: ChatForm | None = None, segment_rows: int = SEGMENT_ROWS,
 ) -> CorpusStream:
     return CorpusStream(
         TrackStore.open(Path(store)), split, fold, phase, Variant.parse(variant), profile=profile, tasks=tasks, augment=augment, seed=seed, epoch=epoch,
-        chunk_bytes=WORKER_CHUNK_BYTES, parts=parts, chat=chat,
+        chunk_bytes=WORKER_CHUNK_BYTES, parts=parts, chat=chat, segment_rows=segment_rows,
     )
 
 
 def _shard_records(
     shards: list[tuple[int, int]], store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry,
     augment: str = "all", seed: int = 0, epoch: int = 0, parts: tuple[SplitPart, ...] | None = None, chat: ChatForm | None = None,
+    segment_rows: int = SEGMENT_ROWS,
 ) -> Iterator[dict]:
-    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch, parts, chat)
+    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch, parts, chat, segment_rows)
     for shard in shards:
         yield from stream.records(tuple(shard))  # type: ignore[arg-type]
 
@@ -70,8 +76,9 @@ def _shard_records(
 def _shard_tables(
     shards: list[tuple[int, int]], store: str, split: str, fold: str, phase: str, variant: str, profile: str, tasks: TaskRegistry,
     augment: str = "all", seed: int = 0, epoch: int = 0, parts: tuple[SplitPart, ...] | None = None, chat: ChatForm | None = None,
+    segment_rows: int = SEGMENT_ROWS,
 ) -> Iterator[tuple[str, "pa.Table"]]:
-    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch, parts, chat)
+    stream = _worker_stream(store, split, fold, phase, variant, profile, tasks, augment, seed, epoch, parts, chat, segment_rows)
     for shard in shards:
         for k, table in enumerate(stream.tables(tuple(shard))):  # type: ignore[arg-type]
             yield f"{shard[0]}-{k}", table
@@ -93,6 +100,7 @@ def hf_iterable_dataset(
     arrow: bool = False,
     parts: tuple[SplitPart, ...] | None = None,
     chat: ChatForm | None = None,
+    segment_rows: int = SEGMENT_ROWS,
 ) -> "datasets.IterableDataset":
     """The records of ``<fold>-<phase>-8-12-<variant>.json`` as a ``datasets.IterableDataset``.
 
@@ -105,6 +113,8 @@ def hf_iterable_dataset(
     split's (as :class:`~trajprep.corpus.stream.CorpusStream`). ``chat``: the chat records of
     ``export --format messages`` / ``prompt-completion`` (:class:`~trajprep.corpus.chat.ChatForm`),
     with their turn columns declared, so a trainer sees the columns before the first record.
+    ``segment_rows``: a phase whose scene files hold more track rows is streamed in segments, never
+    held whole (each worker's stream: :mod:`trajprep.corpus.stream`; the same records).
 
     >>> ds = hf_iterable_dataset("out/store", "leave-one-out", "eth", "test", "meter")   # doctest: +SKIP
     >>> ds.n_shards, next(iter(ds))["type"]                                                 # doctest: +SKIP
@@ -116,6 +126,7 @@ def hf_iterable_dataset(
 
     open_stream = partial(
         _worker_stream, str(store), split, fold, phase, variant, profile, tasks, augment, seed, parts=None if parts is None else tuple(parts), chat=chat,
+        segment_rows=segment_rows,
     )
     shards = StreamShards(open_stream, [(i, n_shards) for i in range(n_shards)], epoch, arrow=arrow)
     if not arrow and chat is None:
@@ -140,6 +151,8 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
     pass over all ranks and workers. Start the workers with ``multiprocessing_context="spawn"`` (or
     ``"forkserver"``): a worker forked from a process that has used polars' thread pool can hang.
     ``tables=True``: each item is a ``pyarrow.Table`` of one chunk's records (use ``batch_size=None``).
+    ``segment_rows``: a phase whose scene files hold more track rows is streamed in segments, never
+    held whole (:mod:`trajprep.corpus.stream`; the same records).
     """
 
     def __init__(
@@ -160,6 +173,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         tables: bool = False,
         parts: tuple[SplitPart, ...] | None = None,
         chat: ChatForm | None = None,
+        segment_rows: int = SEGMENT_ROWS,
     ) -> None:
         super().__init__()
         if not 0 <= rank < world_size:
@@ -170,6 +184,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         self.tables = tables
         self.parts = None if parts is None else tuple(parts)
         self.chat = chat
+        self.segment_rows = segment_rows
 
     def set_epoch(self, epoch: int) -> None:
         """Call before each epoch (as with ``DistributedSampler``): ``augment="sample"`` draws anew."""
@@ -186,7 +201,7 @@ class TorchRecordDataset(_torch_base()):  # type: ignore[misc]
         worker, count = (0, 1) if info is None else (info.id, info.num_workers)
         shards = self.shards(worker, count)
         if self.tables:
-            for _, table in _shard_tables(shards, *self.args, self.augment, self.seed, self.epoch, self.parts, self.chat):
+            for _, table in _shard_tables(shards, *self.args, self.augment, self.seed, self.epoch, self.parts, self.chat, self.segment_rows):
                 yield table
         else:
-            yield from _shard_records(shards, *self.args, self.augment, self.seed, self.epoch, self.parts, self.chat)
+            yield from _shard_records(shards, *self.args, self.augment, self.seed, self.epoch, self.parts, self.chat, self.segment_rows)

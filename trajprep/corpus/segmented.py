@@ -14,6 +14,9 @@ multimodal file (six types) makes the phase's windows and prompt sets six times,
 its targets (:meth:`SegmentedPhase.layout`: windows without prompt sets); labels are computed per segment for the coded types
 only, each type its own labeler. Worker processes (``--jobs``) are not used: they are forked with
 the contexts, which here change per segment (the files are built in-process, same bytes).
+
+:class:`trajprep.corpus.stream.CorpusStream` streams such a phase with the same machinery (its own
+chunk sizes, cut by :meth:`SegmentedPhase.chunks`; :meth:`SegmentedPhase.layout` only counting).
 """
 
 from __future__ import annotations
@@ -82,10 +85,11 @@ class SegmentedPhase:
         """The segments, in phase order (made again at every call)."""
         return phase_inputs(self.store, self.parts, train=self.train, options=self.window, max_rows=self.max_rows)
 
-    def layout(self, sample: Callable[[PhaseInput], Any]) -> Layout:
+    def layout(self, sample: Callable[[PhaseInput], Any] | None = None) -> Layout:
         """The targets of every segment (one pass over the phase's windows, without prompt sets),
-        and ``sample`` of the first non-empty one (made then: one segment is held at a time)."""
-        segments, sampled, found = [], None, False
+        and ``sample`` of the first non-empty one (made then: one segment is held at a time; None:
+        counting only, ``Layout.sampled`` None)."""
+        segments, sampled, found = [], None, sample is None
         for seg in phase_inputs(self.store, self.parts, train=self.train, options=self.window, max_rows=self.max_rows, with_prompts=False):
             segments.append((seg.first_target, seg.num_targets))
             if not found and seg.num_targets:
