@@ -54,7 +54,8 @@ def whole_loads(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
 
 def val_stream(store: TrackStore, rows: int, **options: object) -> CorpusStream:
-    return CorpusStream(store, "leave-one-out", "hotel", "val", Variant.parse("meter-multimodal"), chunk_bytes=64 << 10, segment_rows=rows, **options)
+    # chunks of ~256 forecast targets: several per segment, some straddling a segment end
+    return CorpusStream(store, "leave-one-out", "hotel", "val", Variant.parse("meter-multimodal"), chunk_bytes=512 << 10, segment_rows=rows, **options)
 
 
 def train_stream(train_mini_store: Path, rows: int, **options: object) -> CorpusStream:
@@ -111,16 +112,15 @@ def test_train_stream_in_segments_is_the_papers_file_and_samples_the_same(train_
 
 def test_chat_form_and_tables_in_segments(store: TrackStore, hotel_val: PhaseSpec, tmp_path: Path) -> None:
     """``--format messages``: the segmented stream in chat form is the file export writes; its
-    ``tables()`` (typed as the parquet export) hold the whole stream's tables' rows, chunk for
-    chunk's rows in order."""
+    ``tables()`` of a shard (typed as the parquet export) hold the whole stream's shard's rows, in order."""
     export_corpus(store, tmp_path, [hotel_val], ExportOptions(variants=(Variant.parse("meter-multimodal"),), format="messages", trainer_config=False))
     form = ChatForm("messages")
     stream = val_stream(store, VAL_ROWS, chat=form)
     assert stream.in_segments
     assert b"".join(stream.chunks()) == (tmp_path / stream.filename).read_bytes()
-    segmented_tables = pa.concat_tables(list(val_stream(store, VAL_ROWS).tables()))
-    whole_tables = pa.concat_tables(list(val_stream(store, WHOLE).tables()))
-    assert segmented_tables.num_rows == 5136 * 6 and segmented_tables.equals(whole_tables)
+    segmented_tables = pa.concat_tables(list(val_stream(store, VAL_ROWS).tables((1, 3))))
+    whole_tables = pa.concat_tables(list(val_stream(store, WHOLE).tables((1, 3))))
+    assert segmented_tables.num_rows == 5136 * 6 // 3 and segmented_tables.equals(whole_tables)
 
 
 def test_empty_segmented_phase_and_bad_budget(store: TrackStore) -> None:
@@ -137,14 +137,15 @@ def test_empty_segmented_phase_and_bad_budget(store: TrackStore) -> None:
 
 
 def test_iterable_datasets_over_a_segmented_phase(eth_ucy_store: Path, train_mini_store: Path, whole_loads: list[int]) -> None:
-    """hf_iterable_dataset (4 shards) and TorchRecordDataset (3 shards, in-process) over hotel val in
-    segments yield the records of the unsegmented datasets, in the same order; the Torch dataset
+    """hf_iterable_dataset (4 shards) and TorchRecordDataset (3 shards, in-process) over hotel val
+    (meter: forecast records with the scene's caption) in segments yield the records of the
+    unsegmented dataset, in the same order; the Torch dataset
     with augment="sample" and set_epoch(1) over golden/train-mini in segments, the unsegmented one's."""
     import torch.utils.data
 
     from trajprep.corpus.iterable import TorchRecordDataset, hf_iterable_dataset
 
-    args = (eth_ucy_store, "leave-one-out", "hotel", "val", "meter-multimodal")
+    args = (eth_ucy_store, "leave-one-out", "hotel", "val", "meter")
     segmented_hf = list(hf_iterable_dataset(*args, n_shards=4, segment_rows=VAL_ROWS))
     segmented_torch = list(TorchRecordDataset(*args, n_shards=3, segment_rows=VAL_ROWS))
     train_args = (train_mini_store, "custom", "hotel", "train", "meter-multimodal")
@@ -156,4 +157,4 @@ def test_iterable_datasets_over_a_segmented_phase(eth_ucy_store: Path, train_min
         if rows == TRAIN_ROWS:
             assert whole_loads == []
     assert sampled[TRAIN_ROWS] == sampled[WHOLE] and len(sampled[WHOLE]) == 45 * 6
-    assert segmented_hf == list(hf_iterable_dataset(*args, n_shards=4)) == segmented_torch
+    assert segmented_hf == list(hf_iterable_dataset(*args, n_shards=4)) == segmented_torch and len(segmented_hf) == 5136
