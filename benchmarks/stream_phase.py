@@ -14,8 +14,13 @@ import argparse
 import hashlib
 import inspect
 import resource
+import sys
 import time
 from pathlib import Path
+
+# this folder, first on the path, holds a labels.py that would shadow the labels package
+if sys.path and Path(sys.path[0] or ".").resolve() == Path(__file__).resolve().parent:
+    sys.path.pop(0)
 
 
 def main(argv: list[str] | None = None) -> None:
