@@ -101,12 +101,15 @@ def test_label_files_in_segments_hold_the_whole_phase(eth_ucy_store, tmp_path) -
     assert pq.ParquetFile(cut.path).num_row_groups > 5  # written in pieces
 
 
-def test_baselines_scored_in_segments_equal_the_whole_phase(eth_ucy_store) -> None:
-    """`eval baselines` scores a phase a segment at a time and pools per-target errors once: cut into
-    many segments, every fold's ADE/FDE of every baseline is the whole phase's to the last bit."""
+def test_baselines_scored_in_segments_equal_the_whole_phase(eth_ucy_store, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`eval baselines` scores a phase a segment at a time, and a segment a block of targets at a
+    time, and pools per-target errors once: cut into many segments and blocks, every fold's ADE/FDE
+    of every baseline is the whole phase's to the last bit."""
+    from trajprep.eval import benchmark
     from trajprep.eval.benchmark import baseline_table
 
     store = TrackStore.open(eth_ucy_store)
     whole = baseline_table(store, "leave-one-out", folds=("univ", "zara1"))
+    monkeypatch.setattr(benchmark, "SCORE_BLOCK", 777)
     cut = baseline_table(store, "leave-one-out", folds=("univ", "zara1"), max_rows=1_500)
     assert cut.metrics == whole.metrics and cut.metrics[("kalman", "univ")].count > 20_000

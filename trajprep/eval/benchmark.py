@@ -31,6 +31,7 @@ from trajprep.windows import SEGMENT_ROWS, WindowOptions, Windows, WindowSegment
 
 PAPER_METHODS: tuple[str, ...] = ("stop", "linear", "kalman")
 UNIT_NAMES = {"m": "m", "px": "px"}
+SCORE_BLOCK = 1 << 16  # targets scored at once (every baseline treats each target on its own)
 
 
 def benchmark_windows(
@@ -171,10 +172,13 @@ def baseline_table(
         errors: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {method: [] for method in methods}
         for segment in segments:
             windows = segment.windows
-            obs = windows.obs.astype(np.float64)
-            gt = windows.pred.astype(np.float64)
-            for method in methods:
-                errors[method].append(target_errors(BASELINES[method](obs, windows.pred_len), gt))
+            # a block of targets at a time: a baseline's float64 copies and forecasts cost ~1 kB a target
+            for start in range(0, windows.num_peds, SCORE_BLOCK):
+                traj = windows.traj[start : start + SCORE_BLOCK]
+                obs = traj[:, : windows.obs_len].astype(np.float64)
+                gt = traj[:, windows.obs_len :].astype(np.float64)
+                for method in methods:
+                    errors[method].append(target_errors(BASELINES[method](obs, windows.pred_len), gt))
         for method in methods:
             metrics[(method, fold)] = pooled_metrics(*(np.concatenate(e) for e in zip(*errors[method])))
     return BaselineTable(split, "/".join(sorted(units)), folds, tuple(methods), metrics, options.min_peds)

@@ -56,7 +56,7 @@ def target_errors(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndar
     """(ADE, FDE) of each target, ``(P,)`` each: what :func:`ade_fde` pools (and what a phase scored in
     segments keeps, so that pooling them all at once gives the whole phase's figures exactly)."""
     err = displacement(pred, gt)
-    return err.mean(axis=1), err[:, -1]
+    return err.mean(axis=1), err[:, -1].copy()  # a copy: a view would keep every step's errors alive
 
 
 def pooled_metrics(ade: np.ndarray, fde: np.ndarray) -> Metrics:
