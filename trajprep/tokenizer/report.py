@@ -124,6 +124,7 @@ def sentence_stats(
         return stats
     encodings = encode(sentences)
     decoded = decode([ids for ids, _ in encodings])
+    mixed: dict[str, bool] = {}  # token text -> mixes a number with other characters (~10^3 distinct texts)
     for sentence, (ids, offsets), text in zip(sentences, encodings, decoded):
         stats.tokens += len(ids)
         stats.chars += len(sentence) - sentence.count(" ")
@@ -134,7 +135,7 @@ def sentence_stats(
                 for token_id, (start, end) in zip(ids, offsets):
                     if token_id == unk_id:
                         stats.unknown += end - start - sentence.count(" ", start, end)
-            _number_splits(sentence, offsets, stats)
+            _number_splits(sentence, offsets, stats, mixed)
         if text == sentence:
             stats.exact += 1
             stats.rouge += 1.0
@@ -143,13 +144,19 @@ def sentence_stats(
     return stats
 
 
-def _number_splits(sentence: str, offsets: list[tuple[int, int]], stats: SentenceStats) -> None:
+def _number_splits(sentence: str, offsets: list[tuple[int, int]], stats: SentenceStats, mixed: dict[str, bool] | None = None) -> None:
     """Count the tokens each number of ``sentence`` is cut into, and the tokens that join a digit
-    with a bracket, comma, letter, ... (their text from the offsets, blanks aside)."""
+    with a bracket, comma, letter, ... (their text from the offsets, blanks aside). ``mixed``: the
+    verdicts of token texts seen before (the same few texts recur millions of times: a dict lookup
+    instead of a character scan each, 2/3 of ``tokenizer train``'s time after counting)."""
     spans = [(s, e) for s, e in offsets if e > s]
+    seen = {} if mixed is None else mixed
     for start, end in spans:
-        if mixes_number_and_other(sentence[start:end].strip()):
-            stats.mixed_tokens += 1
+        piece = sentence[start:end]
+        verdict = seen.get(piece)
+        if verdict is None:
+            verdict = seen[piece] = mixes_number_and_other(piece.strip())
+        stats.mixed_tokens += verdict
     starts = [s for s, _ in spans]  # tokens come in text order
     for match in NUMBER.finditer(sentence):
         a, b = match.span()
